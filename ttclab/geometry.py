@@ -19,11 +19,17 @@ import numpy as np
 
 __all__ = [
     "GeometryConfig",
+    "angular_size",
     "closest_point_of_approach",
+    "expansion_ttc",
+    "landmark_trajectories",
     "least_squares_velocity",
     "lift_pixels",
     "motion_primitive",
     "project_points",
+    "relative_positions_from_poses",
+    "relative_trajectories",
+    "simulate_depth_noise_ttc",
     "time_to_collision",
     "transform_points",
     "undistort_pixels",
@@ -218,3 +224,130 @@ def motion_primitive(cpa: np.ndarray, tie_cpa_m: float = 0.05) -> np.ndarray:
     tie = norm[..., 0] < tie_cpa_m
     m = np.where(tie[..., None], np.array([1.0, 0.0]), m)
     return np.where(np.isnan(g).any(axis=-1, keepdims=True), np.nan, m)
+
+
+# ----------------------------------------------------------------------------- relative trajectories
+def relative_trajectories(
+    points_cam: np.ndarray, s: np.ndarray, R: np.ndarray, ref: int = -1
+) -> np.ndarray:
+    """Per-observation relative trajectories r(t_k) = R_nᵀ R_k s_k q_k (DESIGN.md §3), all tracks at once.
+
+    Translation cancels: the camera centre is where the camera is, so only the de-rotation into the
+    current camera's axes and the per-frame depth scale of the bundle adjustment are applied.
+
+    Args:
+        points_cam: (M, W, 3) lifted points q_k of M tracks in each frame's camera (NaN = missing).
+        s: (W,) per-frame scales.
+        R: (W, 3, 3) rotations camera k → world.
+        ref: index of the current frame n (default: the last).
+
+    Returns:
+        (M, W, 3) positions relative to the camera at each t_k, in the axes of camera ``ref``.
+    """
+    points_cam = np.asarray(points_cam, dtype=np.float64)
+    s = np.asarray(s, dtype=np.float64)
+    R = np.asarray(R, dtype=np.float64)
+    A = np.einsum("ba,kbc->kac", R[ref], R) * s[:, None, None]  # R_nᵀ R_k s_k, (W, 3, 3)
+    return np.einsum("kac,mkc->mka", A, points_cam)
+
+
+def landmark_trajectories(
+    landmarks: np.ndarray, s: np.ndarray, R: np.ndarray, t: np.ndarray, ref: int | None = -1
+) -> np.ndarray:
+    """Relative trajectories of static landmarks: the position of p_j relative to each camera centre.
+
+    Args:
+        landmarks: (M, 3) landmark positions in the world frame of the bundle adjustment.
+        s, R, t: (W,), (W, 3, 3), (W, 3) camera k → world similarity (t_k = camera centre).
+        ref: axes of the result: the index of the current frame n for r(t_k) = R_nᵀ(p − t_k)
+            (rotation-compensated), or ``None`` for each frame's own camera axes and scale,
+            R_kᵀ(p − t_k)/s_k (what a camera-frame, paper-literal regression sees).
+
+    Returns:
+        (M, W, 3) relative positions.
+    """
+    landmarks = np.asarray(landmarks, dtype=np.float64)
+    d = landmarks[:, None, :] - np.asarray(t, dtype=np.float64)[None]  # (M, W, 3)
+    if ref is None:
+        return np.einsum("kba,mkb->mka", R, d) / np.asarray(s, dtype=np.float64)[None, :, None]
+    return d @ np.asarray(R, dtype=np.float64)[ref]
+
+
+def relative_positions_from_poses(
+    points_w: np.ndarray, world_T_cam: np.ndarray, compensate_rotation: bool = True, ref: int = -1
+) -> np.ndarray:
+    """Positions of world points relative to a moving camera, given its poses (teaching / tests).
+
+    Args:
+        points_w: (P, 3) or (P, W, 3) world points (a (P, W, 3) array gives moving points).
+        world_T_cam: (W, 4, 4) camera poses (maps camera points into the world).
+        compensate_rotation: True: r(t_k) = R_nᵀ(x(t_k) − c_k), in the current camera's axes
+            (DESIGN.md §3); False: R_kᵀ(x(t_k) − c_k), each frame's own camera axes, which turns camera
+            rotation into apparent motion.
+        ref: the current frame n.
+
+    Returns:
+        (P, W, 3) relative positions.
+    """
+    world_T_cam = np.asarray(world_T_cam, dtype=np.float64)
+    x = np.asarray(points_w, dtype=np.float64)
+    if x.ndim == 2:
+        x = np.broadcast_to(x[:, None, :], (len(x), len(world_T_cam), 3))
+    d = x - world_T_cam[None, :, :3, 3]
+    if compensate_rotation:
+        return d @ world_T_cam[ref, :3, :3]
+    return np.einsum("kba,pkb->pka", world_T_cam[:, :3, :3], d)
+
+
+def angular_size(radius_m: np.ndarray, distance_m: np.ndarray) -> np.ndarray:
+    """Visual angle θ = 2 atan(radius / distance) of a sphere/disc (radians)."""
+    return 2.0 * np.arctan2(np.asarray(radius_m, dtype=np.float64), np.asarray(distance_m, dtype=np.float64))
+
+
+def expansion_ttc(theta: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """Lee's τ = θ / θ̇ from a sampled visual angle (Lee 1976), θ̇ by central differences.
+
+    For a small object approaching at constant speed, τ equals the time to contact Z/(−Ż) without
+    knowing either the size or the distance.
+
+    Args:
+        theta: (T,) visual angle samples (radians).
+        t_s: (T,) sample times in seconds.
+
+    Returns:
+        (T,) τ in seconds (``inf`` where the angle is not growing).
+    """
+    theta = np.asarray(theta, dtype=np.float64)
+    rate = np.gradient(theta, np.asarray(t_s, dtype=np.float64))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(rate > 0, theta / rate, np.inf)
+
+
+def simulate_depth_noise_ttc(
+    depth_m: float,
+    speed_mps: float,
+    sigma_rel: float,
+    window: int = 5,
+    fps: float = 25.0,
+    n_samples: int = 2000,
+    seed: int = 0,
+) -> np.ndarray:
+    """Monte-Carlo TTC of a head-on point whose depth samples carry relative Gaussian noise.
+
+    The point is at ``depth_m`` now and approaches at ``speed_mps``; each of the ``window`` depth
+    samples is multiplied by (1 + σ ε). Velocity is the least-squares slope over the window, TTC =
+    r_z / max(−v_z, 0) as in the pipeline. The true TTC is depth_m / speed_mps. The slope of an OLS
+    line over W samples at spacing Δt has standard deviation σ_z √(12 / (W (W² − 1))) / Δt, so a short
+    window turns small depth noise into large TTC noise.
+
+    Returns:
+        (n_samples,) TTC samples in seconds (``inf`` where the noisy track does not approach).
+    """
+    rng = np.random.default_rng(seed)
+    t = (np.arange(window) - (window - 1)) / fps
+    z_true = depth_m - speed_mps * t  # t ≤ 0: the point was farther in the past
+    z = z_true[None, :] * (1.0 + sigma_rel * rng.standard_normal((n_samples, window)))
+    r = np.zeros((n_samples, window, 3))
+    r[..., 2] = z
+    v = least_squares_velocity(t, r)
+    return time_to_collision(r[:, -1], v)

@@ -1,0 +1,142 @@
+"""Depth back-end timings: stereo-sgbm on a synthetic 640x400 stereo pair; Depth Anything V2 Small via ONNX.
+
+Prints a table (median of repeats) and the machine. The Depth Anything V2 Small numbers use the published
+architecture (RESOURCES.md: Dinov2 hidden 384, 12 layers, 6 heads, patch 14, fusion 64, neck
+[48, 96, 192, 384], metric head, max_depth 80) with RANDOM weights — no pretrained weights exist offline;
+the compute is the same as the real model's, the depth values are meaningless. The model is exported once
+per input size to a temporary ONNX file and run through onnxruntime with 2 intra-op threads.
+
+    python benchmarks/bench_depth.py [--repeats 5] [--sizes 364 518] [--skip-onnx] [--skip-stereo]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+
+def _median_ms(fn, repeats: int, warmup: int = 1) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times)
+
+
+def bench_stereo(repeats: int, work: Path) -> list[tuple[str, str, float]]:
+    from ttclab import synthetic
+    from ttclab.data import open_sequence
+    from ttclab.depth import make_depth_backend
+
+    conf = synthetic.preset_config("forest", seed=0, resolution_scale=0.5, duration_s=0.4, progress=False)
+    seq = open_sequence(synthetic.main(conf, work / "scene"))
+    w, h = seq.image_size
+    be = make_depth_backend("stereo-sgbm")
+    size = f"{w}x{h}"
+    rows = [("stereo-sgbm (rectify+SGBM+reproject)", size, _median_ms(lambda: be.predict(seq, 1), repeats))]
+    rows.append(("  of which SGBM disparity", f"{w}x{h}", _median_ms(lambda: be.disparity(seq, 1), repeats)))
+    sensor = make_depth_backend("sensor")
+    rows.append(("sensor (depth_gt moved + z-buffer)", f"{w}x{h}", _median_ms(lambda: sensor.predict(seq, 1),
+                                                                             repeats)))
+    sim = make_depth_backend("simulated-monocular")
+    rows.append(("simulated-monocular", f"{w}x{h}", _median_ms(lambda: sim.predict(seq, 1), repeats)))
+    return rows
+
+
+def depth_anything_small(max_depth: float = 80.0):
+    """The Depth Anything V2 Small metric architecture with random weights (RESOURCES.md config)."""
+    import torch
+    from transformers import DepthAnythingConfig, DepthAnythingForDepthEstimation, Dinov2Config
+
+    backbone = Dinov2Config(hidden_size=384, num_hidden_layers=12, num_attention_heads=6, patch_size=14,
+                            image_size=518, out_features=["stage3", "stage6", "stage9", "stage12"],
+                            reshape_hidden_states=False)
+    conf = DepthAnythingConfig(backbone_config=backbone, fusion_hidden_size=64,
+                               neck_hidden_sizes=[48, 96, 192, 384], depth_estimation_type="metric",
+                               max_depth=max_depth)
+    torch.manual_seed(0)
+    return DepthAnythingForDepthEstimation(conf).eval()
+
+
+class _Wrap:
+    """pixel_values -> predicted_depth, for torch.onnx.export."""
+
+    def __new__(cls, model):
+        import torch
+
+        class W(torch.nn.Module):
+            def __init__(self):
+                super().__init__()
+                self.m = model
+
+            def forward(self, x):
+                return self.m(pixel_values=x).predicted_depth
+
+        return W().eval()
+
+
+def bench_onnx(repeats: int, sizes: list[int], work: Path, threads: int = 2) -> list[tuple[str, str, float]]:
+    import numpy as np
+    import onnxruntime as ort
+    import torch
+
+    model = depth_anything_small()
+    n_params = sum(p.numel() for p in model.parameters())
+    rows = []
+    for side in sizes:
+        path = work / f"da2_small_{side}.onnx"
+        x = torch.zeros(1, 3, side, side)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(_Wrap(model), (x,), str(path), input_names=["pixel_values"],
+                              output_names=["depth"], dynamo=False, opset_version=17)
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = threads
+        so.inter_op_num_threads = 1
+        sess = ort.InferenceSession(str(path), sess_options=so, providers=["CPUExecutionProvider"])
+        x_np = np.random.default_rng(0).standard_normal((1, 3, side, side)).astype(np.float32)
+        feed = {"pixel_values": x_np}
+        ms = _median_ms(lambda sess=sess, feed=feed: sess.run(None, feed), repeats)
+        rows.append((f"Depth Anything V2 Small ({n_params / 1e6:.1f} M, random weights), onnxruntime "
+                     f"{threads} threads", f"{side}x{side}", ms))
+    return rows
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[364, 518])
+    parser.add_argument("--skip-onnx", action="store_true")
+    parser.add_argument("--skip-stereo", action="store_true")
+    args = parser.parse_args()
+    import cv2
+
+    cv2.setNumThreads(2)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        if not args.skip_stereo:
+            rows += bench_stereo(args.repeats, work)
+        if not args.skip_onnx:
+            rows += bench_onnx(args.repeats, args.sizes, work)
+    print(f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+          f"os.cpu_count()={os.cpu_count()}, python {platform.python_version()}")
+    print(f"median of {args.repeats} repeats (1 warm-up); numbers under contention if other jobs run")
+    width = max(len(r[0]) for r in rows)
+    print(f"{'back-end':<{width}}  {'input':>9}  {'ms/frame':>9}")
+    for name, size, ms in rows:
+        print(f"{name:<{width}}  {size:>9}  {ms:9.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,215 @@
+"""Ground-truth TTC labels: hand-worked arrays, analytic camera motions, synthetic presets, real TUM data."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from ttclab import groundtruth as gt
+from ttclab.data import DataError
+from ttclab.ground import GroundConfig
+
+NO_GROUND = GroundConfig(enabled=False)
+
+
+# ------------------------------------------------------------------------------------------------------
+# label maths on arrays
+
+
+def test_label_points_hand_worked():
+    conf = gt.LabelConfig(ground=NO_GROUND)
+    r = np.array(
+        [
+            [0.0, 0.0, 5.0],  # TTC 2.5 s
+            [0.5, 0.0, 1.8],  # TTC 0.9 s, CPA (0.5, 0, 0)  -> the minimum
+            [4.0, 0.0, 1.0],  # TTC 0.5 s but CPA (4, 0, 0) > 3 m: no risk
+            [0.0, 0.0, 25.0],  # beyond the 20 m depth cap
+            [0.0, 0.0, -1.0],  # behind the camera
+            [np.nan, 0.0, 1.0],
+        ]
+    )
+    v = np.array([0.0, 0.0, -2.0])
+    label = gt.label_points(r, v, conf, ts_us=7)
+    assert label.has_gt and label.ts_us == 7
+    assert label.min_ttc_s == pytest.approx(0.9)
+    assert label.positive
+    np.testing.assert_allclose(label.cpa, [0.5, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(label.primitive, [-1.0, 0.0], atol=1e-12)  # away from the CPA, to the left
+    assert label.n_points == 2  # the 5 m and the 1.8 m points pass every filter
+    ttc, _, passed = gt.point_ttc(r, v, conf)
+    np.testing.assert_allclose(ttc, [2.5, 0.9, np.inf, np.inf, np.inf, np.inf])
+    np.testing.assert_array_equal(passed, [1, 1, 0, 0, 0, 0])
+    # alarm boundary: strictly below alarm_ttc_s
+    assert not gt.label_points(r[:2], v, replace(conf, alarm_ttc_s=0.9)).positive
+
+
+def test_label_points_receding_and_empty():
+    conf = gt.LabelConfig(ground=NO_GROUND)
+    r = np.array([[0.0, 0.0, 3.0], [1.0, 0.5, 2.0]])
+    label = gt.label_points(r, np.array([0.0, 0.0, 1.0]), conf)  # moving away: TTC undefined
+    assert label.has_gt and label.min_ttc_s == np.inf and not label.positive
+    assert np.isnan(label.cpa).all() and np.isnan(label.primitive).all()
+    assert label.n_points == 2
+    empty = gt.label_points(np.zeros((0, 3)), np.zeros(3), conf)
+    assert empty.has_gt and empty.min_ttc_s == np.inf and empty.n_points == 0
+
+
+def test_ground_rule_removes_the_ground_ahead():
+    # camera 0.5 m above flat ground walking at 1 m/s: a ground point 2 m ahead has CPA (0, 0.5, 0)
+    plane = (np.array([0.0, -1.0, 0.0]), -0.5)
+    r = np.array([[0.0, 0.5, 2.0], [0.0, 0.0, 6.0]])  # ground point, obstacle at 6 m
+    v = np.array([0.0, 0.0, -1.0])
+    with_rule = gt.label_points(r, v, gt.LabelConfig(), plane)
+    without = gt.label_points(r, v, gt.LabelConfig(ground=NO_GROUND), plane)
+    assert with_rule.min_ttc_s == pytest.approx(6.0)
+    assert without.min_ttc_s == pytest.approx(2.0)  # the ground itself "collides" at Z / speed
+    np.testing.assert_allclose(without.cpa, [0.0, 0.5, 0.0], atol=1e-12)
+
+
+def test_head_on_tie_rule():
+    label = gt.label_points(np.array([[0.0, -0.2, 0.8]]), np.array([0.0, 0.0, -1.0]), gt.LabelConfig())
+    assert label.min_ttc_s == pytest.approx(0.8)
+    np.testing.assert_allclose(label.primitive, [1.0, 0.0])  # documented tie: sidestep right
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="velocity"):
+        gt.LabelConfig(velocity="optical-flow")
+    with pytest.raises(ValueError, match="point_stride"):
+        gt.LabelConfig(point_stride=0)
+    assert gt.LabelConfig.preset("paper").velocity == "paper-literal"
+    assert not gt.LabelConfig.preset("paper").ground.enabled
+
+
+# ------------------------------------------------------------------------------------------------------
+# velocity modes against analytic camera motion (a minimal Sequence stand-in)
+
+
+class _MovingCamera:
+    """Sequence stand-in: camera moving along world z at `speed` while yawing at `yaw_rate` about y.
+
+    world_T_cam(t) = [R_y(w t) | (0, 0, speed t)]; the "depth ground truth" of every frame is a fixed
+    set of points in the current camera (so only the velocity model matters).
+    """
+
+    name = "analytic"
+    kind = "analytic"
+    path = "analytic"
+    truth = None
+    has_poses = True
+    has_depth_gt = True
+    K = np.array([[100.0, 0.0, 50.0], [0.0, 100.0, 50.0], [0.0, 0.0, 1.0]])
+    image_size = (100, 100)
+
+    def __init__(self, points, speed, yaw_rate, t_end_s=1.0, missing_depth=()):
+        self.points = np.asarray(points, dtype=np.float64)
+        self.speed, self.yaw_rate, self.t_end_us = speed, yaw_rate, t_end_s * 1e6
+        self.ts_us = np.arange(0, int(t_end_s * 1e6) + 1, 40_000, dtype=np.int64)
+        self.missing_depth = set(missing_depth)
+
+    def __len__(self):
+        return len(self.ts_us)
+
+    def world_T_cam_at(self, ts_us):
+        t = np.atleast_1d(np.asarray(ts_us, dtype=np.float64))
+        if (t < 0).any() or (t > self.t_end_us).any():
+            raise DataError("analytic: outside the pose range")
+        T = np.tile(np.eye(4), (len(t), 1, 1))
+        T[:, :3, :3] = Rotation.from_euler("y", self.yaw_rate * t[:, None] * 1e-6).as_matrix()
+        T[:, 2, 3] = self.speed * t * 1e-6
+        return T
+
+    def depth_points_at(self, i, max_offset_us=60_000, stride=1):
+        return None if i in self.missing_depth else self.points[::stride].copy()
+
+
+def test_static_world_ignores_rotation_paper_literal_does_not():
+    s, w = 1.0, 0.2
+    p = np.array([[2.0, 0.0, 4.0]])
+    seq = _MovingCamera(p, speed=s, yaw_rate=w)
+    i = 10  # t = 0.4 s, R = R_y(0.08): the camera moves along world z, not along its own axis
+    t = seq.ts_us[i] * 1e-6
+    R = Rotation.from_euler("y", w * t).as_matrix()
+    c_dot = np.array([0.0, 0.0, s])
+    # static world: v = −Rᵀ ċ (rotation-compensated), the same for every point
+    v_static = -(R.T @ c_dot)
+    fp = gt.frame_points(gt.LabelConfig(ground=NO_GROUND), seq, i)
+    np.testing.assert_allclose(fp.v[0], v_static, atol=1e-9)
+    lab = gt.label_frame(gt.LabelConfig(ground=NO_GROUND), seq, i)
+    assert lab.min_ttc_s == pytest.approx(p[0, 2] / -v_static[2], rel=1e-9)
+    # paper-literal: ṗ = −ω × p − Rᵀ ċ (ω in camera axes = (0, w, 0) for a yaw about y)
+    omega = np.array([0.0, w, 0.0])
+    v_literal = -np.cross(omega, p[0]) + v_static
+    fp_lit = gt.frame_points(gt.LabelConfig(ground=NO_GROUND, velocity="paper-literal"), seq, i)
+    np.testing.assert_allclose(fp_lit.v[0], v_literal, rtol=2e-3, atol=2e-3)  # O(h²) central difference
+    lab_lit = gt.label_frame(gt.LabelConfig(ground=NO_GROUND, velocity="paper-literal"), seq, i)
+    assert lab_lit.min_ttc_s == pytest.approx(p[0, 2] / -v_literal[2], rel=5e-3)
+
+
+def test_pure_rotation_creates_no_collision_in_static_world():
+    pts = np.array([[1.5, 0.0, 1.5], [-1.5, 0.0, 1.5], [0.0, 0.0, 4.0]])
+    seq = _MovingCamera(pts, speed=0.0, yaw_rate=1.2)
+    static = gt.label_frame(gt.LabelConfig(ground=NO_GROUND), seq, 5)
+    literal = gt.label_frame(gt.LabelConfig(ground=NO_GROUND, velocity="paper-literal"), seq, 5)
+    assert static.min_ttc_s == np.inf
+    # ω = (0, w, 0): ṗ = −ω × p = (−w p_z, 0, w p_x): the point at x = −1.5 "approaches" at 1.8 m/s
+    # although its distance never changes (ṗ ⟂ p, so its CPA is where it is now, 2.1 m away)
+    assert literal.min_ttc_s == pytest.approx(1.5 / 1.8, rel=5e-3)
+    assert literal.positive
+    np.testing.assert_allclose(literal.cpa, pts[1], atol=1e-2)
+
+
+def test_missing_depth_and_pose_range():
+    pts = np.array([[0.0, 0.0, 3.0]])
+    seq = _MovingCamera(pts, speed=1.0, yaw_rate=0.0, missing_depth={3})
+    df = gt.main(gt.LabelConfig(ground=NO_GROUND), seq, progress=False)
+    assert list(df.columns) == gt.COLUMNS
+    assert len(df) == len(seq)
+    assert not df.loc[3, "has_gt"] and np.isnan(df.loc[3, "min_ttc_s"])
+    others = df.drop(index=3)
+    assert others["has_gt"].all()
+    # first and last frames: one-sided difference, still exact for constant velocity
+    np.testing.assert_allclose(others["min_ttc_s"], 3.0, rtol=1e-9)
+    assert df["ts_us"].dtype == np.int64
+    # a frame whose time lies outside the pose range has no ground truth
+    seq.t_end_us = seq.ts_us[-2]
+    last = gt.label_frame(gt.LabelConfig(ground=NO_GROUND), seq, len(seq) - 1)
+    assert not last.has_gt
+
+
+def test_true_motion_needs_synthetic_truth():
+    seq = _MovingCamera(np.zeros((1, 3)), 1.0, 0.0)
+    with pytest.raises(ValueError, match="true-motion"):
+        gt.main(gt.LabelConfig(velocity="true-motion"), seq, progress=False)
+
+
+# ------------------------------------------------------------------------------------------------------
+# the real TUM clip (Kinect depth registered to RGB, mocap poses)
+
+
+def test_tum_clip_labels(tum_dir):
+    from ttclab.data import open_sequence
+
+    conf = gt.LabelConfig(point_stride=2)
+    with open_sequence(tum_dir) as seq:
+        df = gt.main(conf, seq, progress=False)
+        # the desk is seen from a camera pitched ~37° down: no level-camera ground plane is in view, the
+        # fit must fail (None) rather than delete the desk (see ttclab.ground's module docstring)
+        per_point = []
+        for i in range(0, len(seq), 6):
+            fp = gt.frame_points(conf, seq, i)
+            assert fp.plane is None
+            ttc, _, _ = gt.point_ttc(fp.r, fp.v, conf, fp.plane)
+            per_point.append(ttc[np.isfinite(ttc)])
+    assert df["has_gt"].all()
+    assert not df["positive"].any()  # README: no pixel below 1 s
+    finite = df["min_ttc_s"][np.isfinite(df["min_ttc_s"])]
+    assert len(finite) >= 30
+    assert finite.min() > 1.5
+    ttc = np.concatenate(per_point)
+    assert 2.0 <= np.median(ttc) <= 3.5  # README: per-pixel TTC mostly 2-3.5 s
+    assert np.mean((ttc >= 2.0) & (ttc <= 3.5)) > 0.6
+    assert (df["n_points"][np.isfinite(df["min_ttc_s"])] > 10_000).all()

@@ -1,0 +1,852 @@
+"""Certifiable scaled bundle adjustment (SBA) over a sliding window: the XM formulation.
+
+Han & Yang, "Building Rome with Convex Optimization" (XM), arXiv:2502.04640. DESIGN.md §4 is the
+specification. Problem, for frames k = 1..N and tracks j (observations q_kj = lifted points, camera k)::
+
+    min  Σ_kj w_kj ‖ s_k R_k q_kj + t_k − p_j ‖²  (+ λ Σ_{k≥2} (s_k² − 1)²)
+    gauge  s_1 = 1, R_1 = I, t_1 = 0   (frame 1 = the oldest frame of the window)
+
+With Y the 3N×r stack of blocks Y_k = (s_k R_k)ᵀ (r = 3 at the solution), t and p are linear in Y and
+are eliminated in closed form (Schur complement), leaving tr(Yᵀ Q Y) with Q (3N×3N) ⪰ 0. The SDP
+relaxation min tr(QX) s.t. X ⪰ 0, X_11 = I₃, X_kk = c_k I₃ is solved in low rank (Burer–Monteiro):
+Y_1 has orthonormal rows, Y_k = s_k U_k (U_k orthonormal rows). On that manifold we run a Riemannian
+trust-region method with the exact Riemannian Hessian in an orthonormal tangent basis (the manifold
+has only (3r−5)N − 1 dimensions for a window, so the trust-region subproblem is solved exactly by an
+eigen-decomposition — the second-order method of the issue, without truncated CG). The constraints
+are quadratic, so the Riemannian Hessian is the projected Hessian of the Lagrangian
+2 (Z ⊗ I_r) with Z = Q − blkdiag(Λ_k) — the same Z as the optimality certificate (Boumal, "An
+introduction to optimization on smooth manifolds", 2023, §7.7). Global optimality: Z ⪰ 0 (λ_min(Z) ≥
+−tol) with Λ_k = sym((QY)_k Y_kᵀ)/s_k² (traceless for k ≥ 2); if it fails, the rank is raised
+(r → r + 1) and the solver escapes along the negative eigenvector of Z (the Riemannian staircase,
+Boumal 2015). Recovery: top-3 eigenvectors of X = YYᵀ, global sign fixed by the determinants,
+s_k = ‖B_k‖_F/√3, R_k = projection of B_k/s_k to SO(3), then t, p from the eliminated linear system.
+
+Scale prior: λ Σ_{k≥2} (s_k² − 1)² is quartic in Y but, with s_k² = tr(X_kk)/3, a convex quadratic of
+X: the relaxation stays a convex program and is handled exactly. Its gradient adds
+2λ(c_k − 1)/3 · I to block k of Q (the certificate uses this G = Q + blkdiag(…) in place of Q) and its
+Hessian adds the rank-one scale term; both are in the trust-region model.
+
+Weights (``SBAConfig.weights``): ``"inverse_depth_sq"`` (default) w = 1/d², the maximum-likelihood
+weight when depth noise is proportional to depth (monocular depth, stereo at short range): every
+observation's residual then counts relative to its depth, so far points do not dominate.
+``"inverse_depth"`` (w = 1/d) and ``"uniform"`` (w = 1) are available for ablations. The robust loop's
+residual threshold is on √w‖e‖ (so it is relative for ``inverse_depth_sq``, metres for ``uniform``).
+
+Robust outer loop: solve, compute each track's weighted RMS residual, drop the tracks above
+max(``outlier_threshold``, ``outlier_median_factor`` × median) (at most ``max_drop_fraction`` of the
+inliers per round, worst first), re-solve warm-started, until nothing is dropped or
+``robust_max_rounds`` is reached. Moving objects and bad depth are outliers of the static-world cost.
+
+A local baseline on exactly the same cost, ``solve_window_local``, uses ``scipy.optimize.least_squares``
+(trust-region reflective with the sparse Jacobian structure).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq, least_squares
+from scipy.sparse import coo_matrix
+from scipy.spatial.transform import Rotation
+
+__all__ = [
+    "Certificate",
+    "SBAConfig",
+    "SBAResult",
+    "build_reduced_problem",
+    "observation_weights",
+    "solve_window",
+    "solve_window_local",
+    "window_cost",
+]
+
+
+@dataclass(frozen=True)
+class SBAConfig:
+    """Scaled bundle adjustment settings.
+
+    Attributes:
+        scale_prior_lambda: λ of the scale prior λ Σ_{k≥2}(s_k² − 1)² (0 = off; use > 0 for metric depth).
+        weights: observation weights, "inverse_depth_sq" | "inverse_depth" | "uniform" (module docstring).
+        max_rank: highest Burer–Monteiro rank of the staircase (starts at 3).
+        certificate_tol: certified when λ_min(Z) ≥ −tol · λ_max(Q) (relative, scale-free).
+        gap_tol: and the relative duality gap ≤ this.
+        max_iterations: trust-region iterations per rank.
+        grad_tol: stop when ‖Riemannian gradient‖ ≤ grad_tol · λ_max(Q).
+        robust_max_rounds: outlier-rejection rounds after the first solve (0 = no rejection).
+        outlier_threshold: per-track weighted RMS residual √w‖e‖ above which a track may be dropped.
+        outlier_median_factor: ... and above this multiple of the median track residual.
+        max_drop_fraction: at most this fraction of the current inliers is dropped per round.
+        min_tracks: fewer valid tracks (seen in ≥ 2 frames) than this ⇒ no estimate.
+        degenerate_tol: relative singular-value threshold for collinear / disconnected windows.
+    """
+
+    scale_prior_lambda: float = 0.0
+    weights: str = "inverse_depth_sq"
+    max_rank: int = 6
+    certificate_tol: float = 1e-7
+    gap_tol: float = 1e-6
+    max_iterations: int = 100
+    grad_tol: float = 1e-11
+    robust_max_rounds: int = 3
+    outlier_threshold: float = 0.03
+    outlier_median_factor: float = 4.0
+    max_drop_fraction: float = 0.25
+    min_tracks: int = 6
+    degenerate_tol: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.weights not in ("inverse_depth_sq", "inverse_depth", "uniform"):
+            raise ValueError(
+                "SBAConfig.weights must be 'inverse_depth_sq', 'inverse_depth' or 'uniform', "
+                f"got {self.weights!r}"
+            )
+        if self.max_rank < 3:
+            raise ValueError(f"SBAConfig.max_rank must be >= 3, got {self.max_rank}")
+        if self.scale_prior_lambda < 0:
+            raise ValueError(f"SBAConfig.scale_prior_lambda must be >= 0, got {self.scale_prior_lambda}")
+
+
+@dataclass
+class Certificate:
+    """Global-optimality certificate of the SDP relaxation (and of the rounded solution when rank 3).
+
+    Attributes:
+        lambda_min: λ_min(Z), Z = G − blkdiag(Λ_k) (G = Q plus the scale-prior gradient).
+        lambda_min_rel: λ_min(Z) / λ_max(Q).
+        duality_gap: primal cost − dual bound (absolute, cost units).
+        duality_gap_rel: the same relative to max(cost, ε) (ε = 3N·1e-12·λ_max(Q), the round-off level).
+        certified: λ_min_rel ≥ −certificate_tol and |gap| ≤ gap_tol · cost + ε.
+    """
+
+    lambda_min: float
+    lambda_min_rel: float
+    duality_gap: float
+    duality_gap_rel: float
+    certified: bool
+
+
+@dataclass
+class SBAResult:
+    """Solution of one window (frames oldest → newest; gauge on frame 0).
+
+    Attributes:
+        s: (W,) per-frame scale (s[0] = 1).
+        R: (W, 3, 3) rotations camera k → world (world = camera 0).
+        t: (W, 3) translations camera k → world (camera centres), metres of frame 0.
+        landmarks: (M, 3) landmark per track in the world frame (computed for every track with a valid
+            observation, outliers included, from the final poses; NaN for tracks without one).
+        cost: final cost on the inlier tracks (same definition as ``window_cost``).
+        certificate: ``Certificate`` or None (local solver / no estimate).
+        rank: Burer–Monteiro rank at which the solver stopped.
+        inliers: (M,) bool, tracks used in the final solve.
+        outliers: indices of the tracks rejected by the robust loop.
+        reason: why there is no estimate (None when there is one).
+        iterations: total trust-region (or least-squares) iterations.
+        rounds: robust rounds run.
+        method: "certified" | "local".
+    """
+
+    s: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    landmarks: np.ndarray
+    cost: float
+    certificate: Certificate | None
+    rank: int
+    inliers: np.ndarray
+    outliers: np.ndarray
+    reason: str | None = None
+    iterations: int = 0
+    rounds: int = 0
+    method: str = "certified"
+    history: list = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        """An estimate exists (``reason`` is None)."""
+        return self.reason is None
+
+    @property
+    def certified(self) -> bool:
+        return self.certificate is not None and self.certificate.certified
+
+
+def _no_estimate(W: int, M: int, reason: str, method: str = "certified") -> SBAResult:
+    return SBAResult(
+        s=np.full(W, np.nan),
+        R=np.full((W, 3, 3), np.nan),
+        t=np.full((W, 3), np.nan),
+        landmarks=np.full((M, 3), np.nan),
+        cost=float("nan"),
+        certificate=None,
+        rank=0,
+        inliers=np.zeros(M, bool),
+        outliers=np.zeros(0, np.int64),
+        reason=reason,
+        method=method,
+    )
+
+
+# ----------------------------------------------------------------------------- problem set-up
+def observation_weights(points_cam: np.ndarray, mask: np.ndarray, scheme: str) -> np.ndarray:
+    """Per-observation weights (M, W) of a weighting scheme (0 where masked out)."""
+    z = np.where(mask, points_cam[..., 2], 1.0)
+    if scheme == "uniform":
+        w = np.ones_like(z)
+    elif scheme == "inverse_depth":
+        w = 1.0 / np.abs(z)
+    elif scheme == "inverse_depth_sq":
+        w = 1.0 / z**2
+    else:
+        raise ValueError(f"unknown weight scheme {scheme!r}")
+    return np.where(mask, w, 0.0)
+
+
+def _check_inputs(points_cam: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    points_cam = np.asarray(points_cam, dtype=np.float64)
+    if points_cam.ndim != 3 or points_cam.shape[-1] != 3:
+        raise ValueError(f"solve_window: points_cam must be (M, W, 3), got shape {points_cam.shape}")
+    if mask is None:
+        mask = np.all(np.isfinite(points_cam), axis=-1)
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != points_cam.shape[:2]:
+        raise ValueError(f"solve_window: mask shape {mask.shape} != points_cam shape {points_cam.shape[:2]}")
+    mask = mask & np.all(np.isfinite(points_cam), axis=-1)
+    return points_cam, mask
+
+
+@dataclass
+class _Reduced:
+    """The eliminated problem: cost(Y) = tr(Yᵀ Q Y); t = T Y; p_j = Σ_k w q̃ Ỹ / D."""
+
+    Q: np.ndarray  # (3N, 3N)
+    Qt: np.ndarray  # (4N, 4N) before eliminating t
+    Ltt_inv_Lty: np.ndarray  # (N-1, 3N)
+    N: int
+
+
+def build_reduced_problem(q: np.ndarray, w: np.ndarray) -> _Reduced:
+    """Schur-complement reduction of the weighted camera–landmark problem (no loop over observations).
+
+    The homogeneous form q̃ = [q; 1] stacks (Y_k; t_kᵀ) into a 4×3 block per frame, so the landmark
+    elimination is one matrix product: Q̃ = blkdiag_k Σ_j w q̃q̃ᵀ − G diag(1/D) Gᵀ with G_kj = w_kj q̃_kj
+    and D_j = Σ_k w_kj. The translations (t_1 = 0 removed) are eliminated next: Q = Q̃_yy − Q̃_yt
+    Q̃_tt⁻¹ Q̃_ty.
+
+    Args:
+        q: (M, N, 3) lifted observations (any value where w = 0).
+        w: (M, N) weights, 0 = no observation. Every track must have D_j > 0.
+
+    Returns:
+        the reduced problem (Q is 3N×3N, symmetric PSD).
+    """
+    M, N, _ = q.shape
+    qh = np.concatenate([np.where(w[..., None] > 0, q, 0.0), np.ones((M, N, 1))], axis=-1)  # (M, N, 4)
+    wq = w[..., None] * qh
+    A = np.einsum("mna,mnb->nab", wq, qh)  # (N, 4, 4)
+    D = w.sum(axis=1)
+    G = wq.transpose(1, 2, 0).reshape(4 * N, M)  # rows (frame, coord)
+    Qt = -(G / D) @ G.T
+    idx = np.arange(N)
+    Qt.reshape(N, 4, N, 4)[idx, :, idx, :] += A
+    Qt = 0.5 * (Qt + Qt.T)
+    yi = (4 * idx[:, None] + np.arange(3)).reshape(-1)
+    ti = 4 * idx[1:] + 3
+    Qyy = Qt[np.ix_(yi, yi)]
+    if N == 1:
+        return _Reduced(Q=Qyy, Qt=Qt, Ltt_inv_Lty=np.zeros((0, 3)), N=N)
+    Ltt = Qt[np.ix_(ti, ti)]
+    Lty = Qt[np.ix_(ti, yi)]
+    sol = np.linalg.solve(Ltt, Lty)
+    Q = Qyy - Lty.T @ sol
+    return _Reduced(Q=0.5 * (Q + Q.T), Qt=Qt, Ltt_inv_Lty=sol, N=N)
+
+
+def window_cost(
+    points_cam: np.ndarray,
+    mask: np.ndarray,
+    s: np.ndarray,
+    R: np.ndarray,
+    t: np.ndarray,
+    landmarks: np.ndarray,
+    conf: SBAConfig | None = None,
+    weights: np.ndarray | None = None,
+) -> float:
+    """The SBA cost Σ w ‖s_k R_k q_kj + t_k − p_j‖² + λ Σ_{k≥1}(s_k² − 1)² of a given solution.
+
+    Args:
+        points_cam: (M, W, 3); mask: (M, W); s (W,); R (W, 3, 3); t (W, 3); landmarks (M, 3).
+        conf: gives the weight scheme and λ; weights: optional explicit (M, W) weights.
+    """
+    conf = conf or SBAConfig()
+    points_cam, mask = _check_inputs(points_cam, mask)
+    w = observation_weights(points_cam, mask, conf.weights) if weights is None else np.where(mask, weights, 0)
+    x = s[None, :, None] * np.einsum("nab,mnb->mna", R, np.where(mask[..., None], points_cam, 0.0)) + t[None]
+    e = x - landmarks[:, None, :]
+    cost = float(np.sum(w * np.sum(e * e, axis=-1)))
+    return cost + conf.scale_prior_lambda * float(np.sum((s[1:] ** 2 - 1.0) ** 2))
+
+
+# ----------------------------------------------------------------------------- manifold helpers
+def _retract(Y: np.ndarray, N: int) -> np.ndarray:
+    """Metric projection onto the manifold: block 0 → nearest orthonormal rows, block k → s·U."""
+    r = Y.shape[1]
+    B = Y.reshape(N, 3, r)
+    U, sig, Vt = np.linalg.svd(B, full_matrices=False)
+    P = U @ Vt
+    scale = sig.mean(axis=1)
+    scale[0] = 1.0
+    return (P * scale[:, None, None]).reshape(3 * N, r)
+
+
+# skew-symmetric generators, normalised so that ‖L_i U‖_F = 1 for U with orthonormal rows
+_SKEW = np.array(
+    [
+        [[0, 0, 0], [0, 0, -1], [0, 1, 0]],
+        [[0, 0, 1], [0, 0, 0], [-1, 0, 0]],
+        [[0, -1, 0], [1, 0, 0], [0, 0, 0]],
+    ],
+    dtype=np.float64,
+) / np.sqrt(2.0)
+
+
+def _tangent_basis(Y: np.ndarray, N: int) -> np.ndarray:
+    """Orthonormal basis (D, d) of the tangent space at Y (on the manifold), vec in C order, D = 3N·r.
+
+    Block k = s_k U_k (U_k orthonormal rows, U_⊥ the orthonormal complement rows): the tangent vectors
+    are s_k Ω U_k (3, rotations), U_k (1, scale; not for block 0) and e_a u_⊥bᵀ (3(r − 3)), mutually
+    orthogonal because U_k U_⊥ᵀ = 0 and tr(Ω) = 0.
+    """
+    r = Y.shape[1]
+    Yb = Y.reshape(N, 3, r)
+    s = np.sqrt(np.sum(Yb * Yb, axis=(1, 2)) / 3.0)
+    U = Yb / s[:, None, None]
+    vecs = [np.einsum("iab,kbr->kiar", _SKEW, U), (U / np.sqrt(3.0))[:, None]]
+    if r > 3:
+        Vt = np.linalg.svd(U, full_matrices=True)[2]  # (N, r, r); rows 3.. span the complement
+        Up = Vt[:, 3:, :]  # (N, r-3, r)
+        ext = np.einsum("ac,kbr->kabcr", np.eye(3), Up).reshape(N, 3 * (r - 3), 3, r)
+        vecs.append(ext)
+    V = np.concatenate(vecs, axis=1).reshape(N, -1, 3 * r)  # (N, nb, 3r)
+    nb = V.shape[1]
+    E = np.zeros((N, 3 * r, N, nb))
+    idx = np.arange(N)
+    E[idx, :, idx, :] = V.transpose(0, 2, 1)
+    E = E.reshape(N * 3 * r, N * nb)
+    E = np.delete(E, 3, axis=1)  # block 0 has no scale direction (s_0 = 1)
+    # quotient by the symmetry Y → Y O (O ∈ O(r)): keep the horizontal space, orthogonal to the orbit
+    # directions Y Ω (Ω ∈ so(r)); otherwise the Hessian is singular along the orbit
+    gens = _so_generators(r)
+    Vv = np.einsum("ic,gcd->idg", Y, gens).reshape(3 * N * r, -1)
+    C = E.T @ Vv
+    Uc, sc, _ = np.linalg.svd(C, full_matrices=True)
+    rank = int(np.sum(sc > 1e-9 * max(sc[0], 1e-300))) if len(sc) else 0
+    return E @ Uc[:, rank:]
+
+
+_GEN_CACHE: dict[int, np.ndarray] = {}
+
+
+def _so_generators(r: int) -> np.ndarray:
+    """Orthonormal basis (r(r−1)/2, r, r) of so(r) (Frobenius norm 1)."""
+    if r not in _GEN_CACHE:
+        gens = []
+        for a in range(r):
+            for b in range(a + 1, r):
+                g = np.zeros((r, r))
+                g[a, b], g[b, a] = 1.0, -1.0
+                gens.append(g / np.sqrt(2.0))
+        _GEN_CACHE[r] = np.stack(gens)
+    return _GEN_CACHE[r]
+
+
+class _Objective:
+    """f(Y) = tr(Yᵀ Q Y) + λ Σ_{k≥1} (‖Y_k‖²/3 − 1)² and its derivatives on the manifold."""
+
+    def __init__(self, Q: np.ndarray, N: int, lam: float):
+        self.Q, self.N, self.lam = Q, N, lam
+
+    def c(self, Y: np.ndarray) -> np.ndarray:
+        return np.sum(Y.reshape(self.N, -1) ** 2, axis=1) / 3.0
+
+    def G(self, Y: np.ndarray) -> np.ndarray:
+        """Gradient of the relaxed objective in X: Q + blkdiag(2λ(c_k − 1)/3 I) for k ≥ 1."""
+        if self.lam == 0:
+            return self.Q
+        d = np.zeros(self.N)
+        d[1:] = 2 * self.lam * (self.c(Y)[1:] - 1.0) / 3.0
+        return self.Q + np.diag(np.repeat(d, 3))
+
+    def value(self, Y: np.ndarray) -> float:
+        f = float(np.sum(Y * (self.Q @ Y)))
+        if self.lam:
+            f += self.lam * float(np.sum((self.c(Y)[1:] - 1.0) ** 2))
+        return f
+
+    def multipliers(self, Y: np.ndarray, GY: np.ndarray) -> np.ndarray:
+        """Λ_k = sym((GY)_k Y_kᵀ)/s_k², traceless for k ≥ 1 → (N, 3, 3)."""
+        N, r = self.N, Y.shape[1]
+        Yb, Gb = Y.reshape(N, 3, r), GY.reshape(N, 3, r)
+        S = np.einsum("kar,kbr->kab", Gb, Yb)
+        S = 0.5 * (S + S.transpose(0, 2, 1))
+        c = self.c(Y)
+        Lam = S / np.maximum(c, 1e-300)[:, None, None]
+        tr = np.trace(Lam[1:], axis1=1, axis2=2)
+        Lam[1:] -= (tr / 3.0)[:, None, None] * np.eye(3)
+        return Lam
+
+    def Z(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        G = self.G(Y)
+        Lam = self.multipliers(Y, G @ Y)
+        Z = G.copy()
+        idx = np.arange(self.N)
+        Z.reshape(self.N, 3, self.N, 3)[idx, :, idx, :] -= Lam
+        return 0.5 * (Z + Z.T), Lam
+
+
+def _tr_subproblem(g: np.ndarray, H: np.ndarray, delta: float) -> np.ndarray:
+    """Exact solution of min gᵀη + ½ηᵀHη s.t. ‖η‖ ≤ Δ (Moré & Sorensen 1983, via eigen-decomposition)."""
+    lam, V = np.linalg.eigh(H)
+    a = V.T @ g
+    lmin = lam[0]
+    if lmin > 0:
+        eta = -a / lam
+        if np.linalg.norm(eta) <= delta:
+            return V @ eta
+    tiny = 1e-14 * max(abs(lam[-1]), 1e-300)
+
+    def phi(mu: float) -> float:
+        return np.linalg.norm(a / (lam + mu)) - delta
+
+    lo = max(0.0, -lmin) + tiny
+    if phi(lo) <= 0:  # hard case: g ⟂ the lowest eigenvector(s)
+        mu = max(0.0, -lmin)
+        denom = lam + mu
+        coef = np.where(np.abs(denom) > tiny, -a / np.where(np.abs(denom) > tiny, denom, 1.0), 0.0)
+        rest = delta**2 - float(coef @ coef)
+        coef[0] += np.sqrt(max(rest, 0.0))
+        return V @ coef
+    hi = lo + np.linalg.norm(g) / delta + abs(lam[-1]) + 1.0
+    while phi(hi) > 0:
+        hi *= 2.0
+    mu = brentq(phi, lo, hi, xtol=1e-14 * hi, rtol=1e-12)
+    return V @ (-a / (lam + mu))
+
+
+def _riemannian_tr(obj: _Objective, Y: np.ndarray, qscale: float, conf: SBAConfig) -> tuple[np.ndarray, int]:
+    """Riemannian trust-region with exact Hessian on the scaled-Stiefel product manifold.
+
+    Near the optimum the cost differences fall below the round-off of tr(YᵀQY) (≈ 1e-16 λ_max(Q));
+    there Newton steps are accepted on the model decrease and the loop stops when the gradient no
+    longer shrinks.
+    """
+    N, r = obj.N, Y.shape[1]
+    f = obj.value(Y)
+    delta = np.sqrt(3 * N)  # the typical block norm: a step of about one "rotation"
+    gtol = conf.grad_tol * qscale
+    eps_f = 1e-13 * qscale * 3 * N  # round-off level of the cost
+    idx = np.arange(N)
+    prev = None  # (Y, gn) of the last accepted round-off-level step
+    it = 0
+    for it in range(1, conf.max_iterations + 1):  # noqa: B007
+        G = obj.G(Y)
+        GY = G @ Y
+        E = _tangent_basis(Y, N)
+        g = E.T @ (2.0 * GY).reshape(-1)
+        gn = float(np.linalg.norm(g))
+        if gn <= gtol:
+            break
+        if prev is not None and gn >= prev[1]:
+            Y = prev[0]  # round-off regime and the gradient stopped shrinking
+            break
+        Lam = obj.multipliers(Y, GY)
+        Zm = G.copy()
+        Zm.reshape(N, 3, N, 3)[idx, :, idx, :] -= Lam
+        # Hessian quadratic form 2 tr(ξᵀ Z ξ) + (8λ/9) Σ ⟨Y_k, ξ_k⟩² on the tangent basis
+        ZE = (Zm @ E.reshape(3 * N, -1)).reshape(3 * N * r, -1)
+        H = 2.0 * (E.T @ ZE)
+        if obj.lam:
+            P = np.einsum("kc,kcd->kd", Y.reshape(N, 3 * r)[1:], E.reshape(N, 3 * r, -1)[1:])
+            H += (8.0 * obj.lam / 9.0) * (P.T @ P)
+        H = 0.5 * (H + H.T)
+        eta = _tr_subproblem(g, H, delta)
+        model = float(g @ eta + 0.5 * eta @ H @ eta)
+        if not model < 0:
+            break
+        Yn = _retract(Y + (E @ eta).reshape(3 * N, r), N)
+        fn = obj.value(Yn)
+        if -model <= eps_f:
+            prev = (Y, gn)
+            Y, f = Yn, fn
+            continue
+        prev = None
+        rho = (fn - f) / model
+        en = float(np.linalg.norm(eta))
+        if rho < 0.25:
+            delta = 0.25 * en
+        elif rho > 0.75 and en >= 0.99 * delta:
+            delta = 2.0 * delta
+        if rho > 1e-4:
+            Y, f = Yn, fn
+        if delta < 1e-14:
+            break
+    return Y, it
+
+
+def _umeyama_init(q: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Per-frame similarity to frame 0 on the tracks both see (Umeyama 1991), vectorised over frames.
+
+    Returns Y (3N, 3) with blocks (s_k R_k)ᵀ; frames with < 3 shared tracks start at identity.
+    """
+    M, N, _ = q.shape
+    common = (w[:, :1] > 0) & (w > 0)  # (M, N)
+    wc = np.where(common, np.sqrt(w[:, :1] * w), 0.0)
+    sw = wc.sum(axis=0)
+    q0 = np.where(common[..., None], q[:, :1], 0.0)
+    qk = np.where(common[..., None], q, 0.0)
+    mu0 = np.einsum("mn,mnc->nc", wc, q0) / np.maximum(sw, 1e-300)[:, None]
+    muk = np.einsum("mn,mnc->nc", wc, qk) / np.maximum(sw, 1e-300)[:, None]
+    a = np.where(common[..., None], q0 - mu0[None], 0.0)
+    b = np.where(common[..., None], qk - muk[None], 0.0)
+    C = np.einsum("mn,mna,mnb->nab", wc, a, b)  # Σ w (q0 − μ0)(qk − μk)ᵀ
+    varb = np.einsum("mn,mnc->n", wc, b * b)
+    U, S, Vt = np.linalg.svd(C)
+    d = np.sign(np.linalg.det(U @ Vt))
+    d[d == 0] = 1.0
+    Dm = np.ones((N, 3))
+    Dm[:, 2] = d
+    Rk = U @ (Dm[..., None] * Vt)
+    sk = np.sum(S * Dm, axis=1) / np.maximum(varb, 1e-300)
+    Bk = sk[:, None, None] * Rk
+    bad = (common.sum(axis=0) < 3) | ~np.isfinite(Bk).all(axis=(1, 2)) | (sk <= 0)
+    Bk[bad] = np.eye(3)
+    Bk[0] = np.eye(3)
+    return Bk.transpose(0, 2, 1).reshape(3 * N, 3)
+
+
+def _round(Y: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rank-3 rounding: top-3 eigenvectors of X = YYᵀ → (s (N,), R (N,3,3)) in the gauge of frame 0."""
+    r = Y.shape[1]
+    if r > 3:
+        lam, V = np.linalg.eigh(Y @ Y.T)
+        Y3 = V[:, -3:] * np.sqrt(np.maximum(lam[-3:], 0.0))
+    else:
+        Y3 = Y
+    B = Y3.reshape(N, 3, 3).transpose(0, 2, 1)  # B_k = Y_kᵀ = s_k R_k
+    if np.sum(np.sign(np.linalg.det(B))) < 0:  # global sign: X is blind to Y → −Y
+        B = -B
+    s = np.linalg.norm(B, axis=(1, 2)) / np.sqrt(3.0)
+    U, _, Vt = np.linalg.svd(B)
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[:, :, 2] *= d[:, None]
+    R = U @ Vt
+    # gauge: world = camera 0 (B_k ← B_0⁻¹ B_k)
+    R = R[0].T[None] @ R
+    s = s / s[0]
+    return s, R
+
+
+def _recover_translations(red: _Reduced, q: np.ndarray, w: np.ndarray, s, R):
+    """t, p from the eliminated linear system given the blocks B_k = s_k R_k."""
+    N = red.N
+    Y = (s[:, None, None] * R).transpose(0, 2, 1).reshape(3 * N, 3)
+    t = np.zeros((N, 3))
+    if N > 1:
+        t[1:] = -red.Ltt_inv_Lty @ Y
+    x = s[None, :, None] * np.einsum("nab,mnb->mna", R, q) + t[None]
+    D = w.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = np.einsum("mn,mnc->mc", w, np.where(w[..., None] > 0, x, 0.0)) / D[:, None]
+    return t, p, x
+
+
+def _degenerate_reason(q: np.ndarray, w: np.ndarray, conf: SBAConfig) -> str | None:
+    M, N, _ = q.shape
+    if N < 2:
+        return f"window has {N} frame(s): nothing to align (need >= 2)"
+    if M < conf.min_tracks:
+        return f"{M} tracks observed in >= 2 frames, need >= {conf.min_tracks}"
+    per_frame = (w > 0).sum(axis=0)
+    if np.any(per_frame == 0):
+        return f"frame(s) {np.flatnonzero(per_frame == 0).tolist()} of the window have no observations"
+    if np.any(per_frame < 3):
+        return f"frame(s) {np.flatnonzero(per_frame < 3).tolist()} have < 3 observations"
+    # collinear / coincident points in a frame leave its rotation undetermined
+    ww = (w > 0).astype(np.float64)
+    mu = np.einsum("mn,mnc->nc", ww, np.where(ww[..., None] > 0, q, 0.0)) / per_frame[:, None]
+    dq = np.where(ww[..., None] > 0, q - mu[None], 0.0)
+    C = np.einsum("mna,mnb->nab", dq, dq)
+    sv = np.linalg.svd(C, compute_uv=False)
+    if np.any(sv[:, 1] <= conf.degenerate_tol * np.maximum(sv[:, 0], 1e-300)):
+        bad = np.flatnonzero(sv[:, 1] <= conf.degenerate_tol * np.maximum(sv[:, 0], 1e-300))
+        return f"points of frame(s) {bad.tolist()} are collinear or coincident: rotation not determined"
+    return None
+
+
+def _solve_once(
+    q: np.ndarray, w: np.ndarray, conf: SBAConfig, Y0: np.ndarray | None
+) -> tuple[dict | None, str | None]:
+    """One certified solve on the given tracks (all assumed valid, each seen in ≥ 2 frames)."""
+    M, N, _ = q.shape
+    reason = _degenerate_reason(q, w, conf)
+    if reason:
+        return None, reason
+    red = build_reduced_problem(q, w)
+    Ltt = red.Qt[np.ix_(4 * np.arange(1, N) + 3, 4 * np.arange(1, N) + 3)]
+    ev = np.linalg.eigvalsh(Ltt)
+    if ev[0] <= conf.degenerate_tol * ev[-1]:
+        return None, "camera–landmark graph of the window is disconnected"
+    Q = red.Q
+    qeig = np.linalg.eigvalsh(Q)
+    qscale = max(float(qeig[-1]), 1e-300)
+    obj = _Objective(Q, N, conf.scale_prior_lambda)
+    Y = _retract(_umeyama_init(q, w) if Y0 is None else Y0, N)
+    iters = 0
+    r = 3
+    while True:
+        Y, it = _riemannian_tr(obj, Y, qscale, conf)
+        iters += it
+        Z, Lam = obj.Z(Y)
+        zeig, zvec = np.linalg.eigh(Z)
+        lmin = float(zeig[0])
+        f = obj.value(Y)
+        # dual bound of the relaxation linearised at X = YYᵀ: F(X) − ⟨G, X⟩ + tr(Λ_1)
+        G = obj.G(Y)
+        gap = float(np.sum(Y * (G @ Y)) - np.trace(Lam[0]))
+        eps_f = 1e-12 * qscale * 3 * N  # round-off level of tr(YᵀQY)
+        gap_rel = abs(gap) / max(abs(f), eps_f)
+        certified = lmin >= -conf.certificate_tol * qscale and abs(gap) <= conf.gap_tol * abs(f) + eps_f
+        if certified or r >= conf.max_rank:
+            break
+        # Riemannian staircase: add a column and escape along the negative curvature direction
+        r += 1
+        v = zvec[:, 0]
+        Yr = np.concatenate([Y, np.zeros((3 * N, 1))], axis=1)
+        step = np.zeros_like(Yr)
+        step[:, -1] = v
+        best = None
+        for alpha in np.sqrt(3 * N) * 0.5 ** np.arange(0, 20):
+            Yc = _retract(Yr + alpha * step, N)
+            fc = obj.value(Yc)
+            if fc < f:
+                best = Yc
+                break
+        Y = best if best is not None else _retract(Yr + 1e-3 * step, N)
+    cert = Certificate(
+        lambda_min=lmin, lambda_min_rel=lmin / qscale, duality_gap=gap, duality_gap_rel=gap_rel,
+        certified=bool(certified),
+    )  # fmt: skip
+    s, R = _round(Y, N)
+    t, p, x = _recover_translations(red, q, w, s, R)
+    e = x - p[:, None, :]
+    res_sq = np.sum(e * e, axis=-1)
+    cost = float(np.sum(w * res_sq)) + conf.scale_prior_lambda * float(np.sum((s[1:] ** 2 - 1.0) ** 2))
+    Y3 = (s[:, None, None] * R).transpose(0, 2, 1).reshape(3 * N, 3)
+    return dict(s=s, R=R, t=t, p=p, cost=cost, cert=cert, rank=r, iters=iters, res_sq=res_sq, Y=Y3), None
+
+
+def solve_window(
+    points_cam: np.ndarray,
+    mask: np.ndarray | None = None,
+    conf: SBAConfig | None = None,
+    weights: np.ndarray | None = None,
+) -> SBAResult:
+    """Certified scaled bundle adjustment of one window, with robust rejection of outlier tracks.
+
+    Args:
+        points_cam: (M, W, 3) lifted observations q_kj per track and frame (camera frames, metres).
+        mask: (M, W) bool, valid observations (default: finite points).
+        conf: solver settings.
+        weights: optional explicit (M, W) observation weights (override ``conf.weights``).
+
+    Returns:
+        ``SBAResult``. Windows that cannot be solved (fewer than ``min_tracks`` tracks, a frame without
+        observations, collinear points, a single frame, a disconnected graph) return ``reason`` set and
+        NaN poses; this function never raises on such data.
+    """
+    conf = conf or SBAConfig()
+    points_cam, mask = _check_inputs(points_cam, mask)
+    M, W, _ = points_cam.shape
+    w_all = (
+        observation_weights(points_cam, mask, conf.weights)
+        if weights is None
+        else np.where(mask, np.asarray(weights, np.float64), 0.0)
+    )
+    if not np.all(np.isfinite(w_all)) or np.any(w_all < 0):
+        return _no_estimate(W, M, "non-finite or negative observation weights (zero depth?)")
+    usable = (w_all > 0).sum(axis=1) >= 2
+    inl = usable.copy()
+    q_all = np.where(mask[..., None], points_cam, 0.0)
+    sol, sol_idx, Y0, rounds, iters = None, None, None, 0, 0
+    last_drop = np.zeros(0, np.int64)
+    outliers: list[int] = []
+    history = []
+    while True:
+        idx = np.flatnonzero(inl)
+        new, reason = _solve_once(q_all[idx], w_all[idx], conf, Y0)
+        if new is None:
+            if sol is None:
+                return _no_estimate(W, M, reason)
+            # dropping made the window degenerate: keep the previous solution and its inliers
+            inl[last_drop] = True
+            outliers = outliers[: -len(last_drop)]
+            break
+        sol, sol_idx = new, idx
+        iters += new["iters"]
+        history.append(
+            dict(round=rounds, n_tracks=len(idx), cost=new["cost"], certified=new["cert"].certified)
+        )
+        if rounds >= conf.robust_max_rounds:
+            break
+        wi = w_all[idx]
+        nobs = (wi > 0).sum(axis=1)
+        track_res = np.sqrt(np.sum(wi * new["res_sq"], axis=1) / np.maximum(nobs, 1))
+        thr = max(conf.outlier_threshold, conf.outlier_median_factor * float(np.median(track_res)))
+        bad = np.flatnonzero(track_res > thr)
+        if len(bad) == 0:
+            break
+        max_drop = max(1, int(conf.max_drop_fraction * len(idx)))
+        bad = bad[np.argsort(-track_res[bad])][:max_drop]
+        last_drop = idx[bad]
+        outliers.extend(last_drop.tolist())
+        inl[last_drop] = False
+        Y0 = new["Y"]
+        rounds += 1
+    s, R, t = sol["s"], sol["R"], sol["t"]
+    # landmarks for every usable track from the final poses (outliers included, for inspection)
+    x = s[None, :, None] * np.einsum("nab,mnb->mna", R, q_all) + t[None]
+    D = w_all.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = np.einsum("mn,mnc->mc", w_all, x) / D[:, None]
+    p[D <= 0] = np.nan
+    final_inl = np.zeros(M, bool)
+    final_inl[sol_idx] = True
+    return SBAResult(
+        s=s, R=R, t=t, landmarks=p, cost=sol["cost"], certificate=sol["cert"], rank=sol["rank"],
+        inliers=final_inl, outliers=np.array(sorted(outliers), dtype=np.int64), reason=None,
+        iterations=iters, rounds=rounds, method="certified", history=history,
+    )  # fmt: skip
+
+
+# ----------------------------------------------------------------------------- local baseline
+def solve_window_local(
+    points_cam: np.ndarray,
+    mask: np.ndarray | None = None,
+    conf: SBAConfig | None = None,
+    init: str | SBAResult | tuple[np.ndarray, np.ndarray] = "identity",
+    seed: int = 0,
+    weights: np.ndarray | None = None,
+    max_nfev: int | None = None,
+) -> SBAResult:
+    """Local baseline on the same cost: ``scipy.optimize.least_squares`` (TRF, sparse Jacobian).
+
+    No outlier rejection and no certificate (every usable track is an inlier).
+
+    Args:
+        points_cam, mask, conf, weights: as ``solve_window``.
+        init: "identity" (all frames at s = 1, R = I), "random" (random rotations and scales from
+            ``seed``), "umeyama" (pairwise alignment to frame 0), an ``SBAResult``, or (s, R).
+        seed: random seed for ``init="random"``.
+        max_nfev: optional evaluation limit.
+
+    Returns:
+        ``SBAResult`` with ``method="local"`` and ``certificate=None``.
+    """
+    conf = conf or SBAConfig()
+    points_cam, mask = _check_inputs(points_cam, mask)
+    M, W, _ = points_cam.shape
+    w_all = (
+        observation_weights(points_cam, mask, conf.weights)
+        if weights is None
+        else np.where(mask, np.asarray(weights, np.float64), 0.0)
+    )
+    usable = (w_all > 0).sum(axis=1) >= 2
+    idx = np.flatnonzero(usable)
+    q, w = np.where(mask[..., None], points_cam, 0.0)[idx], w_all[idx]
+    reason = _degenerate_reason(q, w, conf)
+    if reason:
+        return _no_estimate(W, M, reason, method="local")
+    Mi, N = len(idx), W
+    if isinstance(init, SBAResult):
+        s0, R0 = init.s, init.R
+    elif isinstance(init, tuple):
+        s0, R0 = np.asarray(init[0], float), np.asarray(init[1], float)
+    elif init == "identity":
+        s0, R0 = np.ones(N), np.tile(np.eye(3), (N, 1, 1))
+    elif init == "random":
+        rng = np.random.default_rng(seed)
+        R0 = Rotation.random(N, random_state=rng).as_matrix()
+        R0[0] = np.eye(3)
+        s0 = np.exp(rng.normal(0, 0.3, N))
+        s0[0] = 1.0
+    elif init == "umeyama":
+        B = _umeyama_init(q, w).reshape(N, 3, 3).transpose(0, 2, 1)
+        s0 = np.linalg.norm(B, axis=(1, 2)) / np.sqrt(3)
+        R0 = B / s0[:, None, None]
+        U, _, Vt = np.linalg.svd(R0)
+        d = np.sign(np.linalg.det(U @ Vt))
+        U[:, :, 2] *= d[:, None]
+        R0 = U @ Vt
+    else:
+        raise ValueError(f"solve_window_local: unknown init {init!r}")
+    red = build_reduced_problem(q, w)
+    t0, p0, _ = _recover_translations(red, q, w, s0, R0)
+    obs_m, obs_k = np.nonzero(w > 0)
+    sw = np.sqrt(w[obs_m, obs_k])[:, None]
+    qo = q[obs_m, obs_k]
+    lam = conf.scale_prior_lambda
+    nc = 7 * (N - 1)
+
+    def unpack(x):
+        cam = x[:nc].reshape(N - 1, 7)
+        R = np.concatenate([np.eye(3)[None], Rotation.from_rotvec(cam[:, :3]).as_matrix()])
+        s = np.concatenate([[1.0], np.exp(cam[:, 3])])
+        t = np.concatenate([np.zeros((1, 3)), cam[:, 4:]])
+        p = x[nc:].reshape(Mi, 3)
+        return s, R, t, p
+
+    def fun(x):
+        s, R, t, p = unpack(x)
+        pred = s[obs_k, None] * np.einsum("oab,ob->oa", R[obs_k], qo) + t[obs_k]
+        res = (sw * (pred - p[obs_m])).reshape(-1)
+        if lam:
+            res = np.concatenate([res, np.sqrt(lam) * (s[1:] ** 2 - 1.0)])
+        return res
+
+    # sparsity: each observation's 3 residuals touch its camera's 7 parameters and its landmark's 3
+    no = len(obs_m)
+    rr, cc = [], []
+    ro = np.repeat(np.arange(no) * 3, 3) + np.tile(np.arange(3), no)
+    for j in range(7):
+        keep = np.repeat(obs_k, 3) > 0
+        rr.append(ro[keep])
+        cc.append(7 * (np.repeat(obs_k, 3)[keep] - 1) + j)
+    for j in range(3):
+        rr.append(ro)
+        cc.append(nc + 3 * np.repeat(obs_m, 3) + j)
+    if lam:
+        for k in range(1, N):
+            rr.append(np.array([3 * no + k - 1]))
+            cc.append(np.array([7 * (k - 1) + 3]))
+    rr, cc = np.concatenate(rr), np.concatenate(cc)
+    nres = 3 * no + (N - 1 if lam else 0)
+    sparsity = coo_matrix((np.ones(len(rr)), (rr, cc)), shape=(nres, nc + 3 * Mi)).tocsr()
+    # parameters: per frame k >= 1 rotation vector, log-scale, translation; then the landmarks
+    cam0 = np.concatenate([Rotation.from_matrix(R0[1:]).as_rotvec(), np.log(s0[1:, None]), t0[1:]], axis=1)
+    x0 = np.concatenate([cam0.reshape(-1), p0.reshape(-1)])
+    out = least_squares(
+        fun, x0, jac_sparsity=sparsity, method="trf", x_scale="jac", ftol=1e-12, xtol=1e-12, gtol=1e-12,
+        max_nfev=max_nfev,
+    )  # fmt: skip
+    s, R, t, p = unpack(out.x)
+    pfull = np.full((M, 3), np.nan)
+    pfull[idx] = p
+    cost = float(np.sum(out.fun**2))
+    inl = np.zeros(M, bool)
+    inl[idx] = True
+    return SBAResult(
+        s=s, R=R, t=t, landmarks=pfull, cost=cost, certificate=None, rank=3, inliers=inl,
+        outliers=np.zeros(0, np.int64), reason=None, iterations=int(out.nfev), method="local",
+    )  # fmt: skip

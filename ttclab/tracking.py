@@ -1,0 +1,427 @@
+"""Track manager: keypoint track ids, 2D histories with per-observation depth, and the paper's track rules.
+
+The manager is fed one frame at a time with keypoints, their depth and matches to the previous
+``max_lag`` frames, and keeps, per track, a ring buffer of the last ``window`` observations (pixel,
+depth, lifted point, timestamp). It applies the rules of the paper (DESIGN.md §1) as configuration:
+
+* a track is eligible for bundle adjustment (status ``IN_BA``) when it is observed in the current
+  frame with valid depth, its history since (re-)initialisation spans at least ``window`` frames, and
+  at least ``min_observations`` of the last ``window`` frames hold a valid observation of it
+  (default: all of them, the paper's "tracked for five frames"; ``window - 1`` tolerates the one-frame
+  dropout that a lag-2 match bridges);
+* an observation with depth beyond ``depth_cap_m`` (or invalid depth) is kept in the 2D history but
+  is not a valid 3D sample: it is excluded from the BA mask and the track is not eligible in that
+  frame;
+* when the lifted point jumps more than ``jump_m`` from the track's previous valid lifted point (in
+  camera coordinates, as the paper does before any bundle adjustment), the track is re-initialised:
+  its history is dropped (it keeps its id) and it must be seen ``window`` frames again.
+
+Storage is array-based (no per-track Python objects): per-track arrays of shape (T, ...) plus a ring
+buffer (T, window, ...) that is compacted once per frame when tracks die (a track dies when it has
+not been seen for more than ``max_lag`` frames, because no later match can reach it).
+"""
+
+from __future__ import annotations
+
+import collections
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+from .geometry import lift_pixels
+
+__all__ = [
+    "STATUS_COLOURS",
+    "Status",
+    "TrackFrame",
+    "TrackManager",
+    "TrackWindow",
+    "TrackingConfig",
+    "status_colours_rgb",
+]
+
+
+class Status(IntEnum):
+    """Per-frame status of a keypoint / track (the paper's keypoint colouring, plus two extras).
+
+    The first five are set by the track manager, the rest by ``ttclab.ttc.ttc_for_window``.
+    ``INVALID_DEPTH`` (no finite positive depth at the pixel) and ``GROUND`` (excluded by the
+    traversable-ground rule) are ttclab additions to the paper's list.
+    """
+
+    NEW = 0
+    TOO_SHORT = 1
+    BEYOND_DEPTH_CAP = 2
+    REINITIALISED = 3
+    IN_BA = 4
+    BA_OUTLIER = 5
+    NO_RISK = 6
+    RECEDING = 7
+    TTC_VALID = 8
+    MIN_TTC = 9
+    INVALID_DEPTH = 10
+    GROUND = 11
+
+
+#: Fixed colour per status (hex RGB) for plots, so every figure colours keypoints the same way.
+STATUS_COLOURS: dict[Status, str] = {
+    Status.NEW: "#9e9e9e",  # grey
+    Status.TOO_SHORT: "#f5f5f5",  # white
+    Status.BEYOND_DEPTH_CAP: "#4a148c",  # dark purple
+    Status.REINITIALISED: "#ff9800",  # orange
+    Status.IN_BA: "#03a9f4",  # light blue
+    Status.BA_OUTLIER: "#e91e63",  # pink
+    Status.NO_RISK: "#4caf50",  # green
+    Status.RECEDING: "#1a237e",  # navy
+    Status.TTC_VALID: "#ffeb3b",  # yellow
+    Status.MIN_TTC: "#f44336",  # red
+    Status.INVALID_DEPTH: "#000000",  # black
+    Status.GROUND: "#795548",  # brown
+}
+
+
+def status_colours_rgb(status: np.ndarray) -> np.ndarray:
+    """Map an array of statuses to (N, 3) uint8 RGB colours from ``STATUS_COLOURS``."""
+    table = np.zeros((max(Status) + 1, 3), dtype=np.uint8)
+    for s, hexcol in STATUS_COLOURS.items():
+        table[int(s)] = [int(hexcol[i : i + 2], 16) for i in (1, 3, 5)]
+    return table[np.asarray(status, dtype=np.int64).reshape(-1)]
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Track-manager rules (DESIGN.md §1; the paper's values are the defaults).
+
+    Attributes:
+        window: number of frames in the sliding window (paper: 5); also the minimum track length.
+        depth_cap_m: observations with depth beyond this are not valid 3D samples (paper: 20 m).
+        jump_m: a lifted point moving more than this from the track's previous valid lifted point
+            re-initialises the track (paper: 2 m).
+        max_lag: matches are accepted up to this many frames back (2 bridges a one-frame dropout);
+            a track unseen for more than ``max_lag`` frames is closed.
+        min_observations: valid observations needed in the last ``window`` frames to be eligible for
+            BA; ``None`` means ``window`` (seen in all of them, the paper's rule).
+    """
+
+    window: int = 5
+    depth_cap_m: float = 20.0
+    jump_m: float = 2.0
+    max_lag: int = 2
+    min_observations: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.window < 1:
+            raise ValueError(f"TrackingConfig.window must be >= 1, got {self.window}")
+        if self.max_lag < 1:
+            raise ValueError(f"TrackingConfig.max_lag must be >= 1, got {self.max_lag}")
+        if self.min_observations is not None and not 1 <= self.min_observations <= self.window:
+            raise ValueError(
+                f"TrackingConfig.min_observations must be in [1, window={self.window}], "
+                f"got {self.min_observations}"
+            )
+
+    @property
+    def required_observations(self) -> int:
+        return self.window if self.min_observations is None else self.min_observations
+
+
+@dataclass
+class TrackFrame:
+    """Result of one ``TrackManager.update``: per current keypoint its track id and status.
+
+    Attributes:
+        ts_us: frame timestamp (µs).
+        frame_index: running index of the frame in this manager (0-based).
+        track_ids: (N,) int64 track id of every current keypoint.
+        status: (N,) int8 ``Status`` values (NEW, TOO_SHORT, BEYOND_DEPTH_CAP, INVALID_DEPTH,
+            REINITIALISED or IN_BA).
+        in_ba: (N,) bool, keypoints whose track is eligible for the window.
+    """
+
+    ts_us: int
+    frame_index: int
+    track_ids: np.ndarray
+    status: np.ndarray
+    in_ba: np.ndarray
+
+
+@dataclass
+class TrackWindow:
+    """The BA window of the current frame: eligible tracks over the last ``W`` frames.
+
+    Frames are ordered oldest → newest; the last column is the current frame. ``W`` is the
+    configured window, or fewer at the start of a sequence.
+
+    Attributes:
+        ts_us: (W,) int64 frame timestamps.
+        track_ids: (M,) int64 ids of the eligible tracks.
+        uv: (M, W, 2) pixel observations (NaN where not observed).
+        depth_m: (M, W) depth per observation (NaN where not observed).
+        points_cam: (M, W, 3) lifted points q = d K⁻¹[u v 1]ᵀ in each frame's camera (NaN where invalid).
+        mask: (M, W) bool, valid 3D observations (observed, depth valid and within the cap).
+        other_track_ids: (P,) ids of the current frame's tracks that are not eligible.
+        other_status: (P,) their statuses (TOO_SHORT, NEW, REINITIALISED, BEYOND_DEPTH_CAP, ...).
+    """
+
+    ts_us: np.ndarray
+    track_ids: np.ndarray
+    uv: np.ndarray
+    depth_m: np.ndarray
+    points_cam: np.ndarray
+    mask: np.ndarray
+    other_track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    other_status: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
+
+    @property
+    def n_tracks(self) -> int:
+        return len(self.track_ids)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.ts_us)
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """(W,) timestamps in seconds relative to the current frame (≤ 0)."""
+        return (self.ts_us - self.ts_us[-1]).astype(np.float64) * 1e-6
+
+
+class TrackManager:
+    """Keeps keypoint tracks over a video (see the module docstring for the rules).
+
+    Example:
+        >>> tm = TrackManager(TrackingConfig())
+        >>> frame = tm.update(ts_us, uv, depth_m, {1: pairs_prev_cur}, K)
+        >>> win = tm.window()          # eligible tracks for the scaled bundle adjustment
+    """
+
+    def __init__(self, conf: TrackingConfig | None = None):
+        self.conf = conf or TrackingConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track (e.g. at a sequence boundary)."""
+        W = self.conf.window
+        self._n = 0  # index of the next frame
+        self._next_id = 0
+        self._ids = np.zeros(0, np.int64)  # sorted: compaction keeps order, new ids are larger
+        self._start = np.zeros(0, np.int64)  # frame of (re-)initialisation
+        self._last_seen = np.zeros(0, np.int64)
+        self._last_valid_frame = np.zeros(0, np.int64)
+        self._last_valid_pt = np.zeros((0, 3))
+        self._eligible = np.zeros(0, bool)
+        self._status = np.zeros(0, np.int8)  # status in the frame where last seen
+        self._uv = np.zeros((0, W, 2))
+        self._depth = np.zeros((0, W))
+        self._pts = np.zeros((0, W, 3))
+        self._obs = np.zeros((0, W), bool)
+        self._valid = np.zeros((0, W), bool)
+        self._ring_ts = np.zeros(W, np.int64)
+        self._kp_tracks: collections.deque[np.ndarray] = collections.deque(maxlen=self.conf.max_lag)
+        self._last_ts: int | None = None
+
+    @property
+    def n_frames(self) -> int:
+        """Frames fed so far."""
+        return self._n
+
+    @property
+    def n_tracks(self) -> int:
+        """Tracks still open (seen within the last ``max_lag`` frames)."""
+        return len(self._ids)
+
+    # ------------------------------------------------------------------ update
+    def update(
+        self,
+        ts_us: int,
+        uv: np.ndarray,
+        depth_m: np.ndarray,
+        matches: dict[int, np.ndarray] | None,
+        K: np.ndarray,
+        dist: np.ndarray | None = None,
+    ) -> TrackFrame:
+        """Add one frame.
+
+        Args:
+            ts_us: frame timestamp in µs (strictly increasing).
+            uv: (N, 2) keypoint pixel coordinates (distorted if ``dist`` is given).
+            depth_m: (N,) z-depth at the keypoints (NaN / ≤ 0 = invalid).
+            matches: ``{lag: (M, 2) int}`` pairs (index into the keypoints of frame n−lag, index into
+                the current keypoints); lag 1 = previous frame. Lag-1 matches win over lag-2 ones; a
+                lag-``L`` match only continues a track not seen since frame n−L. A keypoint or track
+                claimed twice keeps its first pair.
+            K: (3, 3) intrinsics.
+            dist: optional distortion coefficients (pixels are undistorted before lifting).
+
+        Returns:
+            ``TrackFrame`` with per-keypoint track ids and statuses.
+        """
+        conf = self.conf
+        W = conf.window
+        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+        depth_m = np.asarray(depth_m, dtype=np.float64).reshape(-1)
+        N = len(uv)
+        if len(depth_m) != N:
+            raise ValueError(f"TrackManager.update: {N} keypoints but {len(depth_m)} depths")
+        ts_us = int(ts_us)
+        if self._last_ts is not None and ts_us <= self._last_ts:
+            raise ValueError(
+                f"TrackManager.update: timestamps must increase ({ts_us} µs after {self._last_ts} µs)"
+            )
+        n = self._n
+        col = n % W
+
+        # --- 1. match current keypoints to open tracks
+        assigned = np.full(N, -1, np.int64)
+        for lag in sorted((matches or {}).keys()):
+            pairs = np.asarray(matches[lag], dtype=np.int64).reshape(-1, 2)
+            if not 1 <= lag <= conf.max_lag:
+                raise ValueError(f"TrackManager.update: match lag {lag} outside 1..max_lag={conf.max_lag}")
+            if len(pairs) == 0 or lag > len(self._kp_tracks):
+                continue
+            prev_kp = self._kp_tracks[-lag]
+            if pairs[:, 0].min() < 0 or pairs[:, 0].max() >= len(prev_kp):
+                raise ValueError(
+                    f"TrackManager.update: lag-{lag} match indexes keypoint {pairs[:, 0].max()} of frame "
+                    f"n-{lag}, which has {len(prev_kp)} keypoints"
+                )
+            if pairs[:, 1].min() < 0 or pairs[:, 1].max() >= N:
+                raise ValueError(
+                    f"TrackManager.update: lag-{lag} match indexes current keypoint {pairs[:, 1].max()}, "
+                    f"but only {N} were given"
+                )
+            tid = prev_kp[pairs[:, 0]]
+            cur = pairs[:, 1]
+            slot = np.searchsorted(self._ids, tid)
+            slot = np.minimum(slot, max(len(self._ids) - 1, 0))
+            ok = (len(self._ids) > 0) & (assigned[cur] == -1)
+            if len(self._ids):
+                ok &= self._ids[slot] == tid
+                # only tracks last seen exactly at n-lag (a later sighting means the track went elsewhere)
+                ok &= self._last_seen[slot] == n - lag
+                ok &= ~np.isin(tid, assigned[assigned >= 0])
+            tid, cur = tid[ok], cur[ok]
+            _, first = np.unique(cur, return_index=True)
+            first.sort()
+            tid, cur = tid[first], cur[first]
+            _, first = np.unique(tid, return_index=True)
+            first.sort()
+            assigned[cur[first]] = tid[first]
+
+        # --- 2. close tracks that no match can reach any more; clear this frame's ring column
+        keep = self._last_seen >= n - conf.max_lag
+        if not keep.all():
+            self._compact(keep)
+        self._obs[:, col] = False
+        self._valid[:, col] = False
+        self._uv[:, col] = np.nan
+        self._depth[:, col] = np.nan
+        self._pts[:, col] = np.nan
+
+        # --- 3. open new tracks for unmatched keypoints
+        is_new = assigned < 0
+        n_new = int(is_new.sum())
+        if n_new:
+            assigned[is_new] = self._next_id + np.arange(n_new)
+            self._next_id += n_new
+            self._append(n_new, n)
+        slot = np.searchsorted(self._ids, assigned)
+
+        # --- 4. lift, depth rules, jump rule
+        pts = lift_pixels(uv, np.where(np.isfinite(depth_m), depth_m, np.nan), K, dist)
+        finite = np.isfinite(depth_m) & (depth_m > 0)
+        within = finite & (depth_m <= conf.depth_cap_m)
+        has_prev = ~is_new & (self._last_valid_frame[slot] >= self._start[slot])
+        jump = np.zeros(N, bool)
+        if has_prev.any():
+            d = np.linalg.norm(pts - self._last_valid_pt[slot], axis=1)
+            jump = has_prev & within & (d > conf.jump_m)
+        if jump.any():
+            js = slot[jump]
+            self._start[js] = n
+            self._obs[js] = False
+            self._valid[js] = False
+            self._uv[js] = np.nan
+            self._depth[js] = np.nan
+            self._pts[js] = np.nan
+
+        # --- 5. write the observations
+        self._uv[slot, col] = uv
+        self._depth[slot, col] = depth_m
+        self._pts[slot, col] = np.where(within[:, None], pts, np.nan)
+        self._obs[slot, col] = True
+        self._valid[slot, col] = within
+        self._last_seen[slot] = n
+        vs = slot[within]
+        self._last_valid_pt[vs] = pts[within]
+        self._last_valid_frame[vs] = n
+        self._ring_ts[col] = ts_us
+
+        # --- 6. eligibility and status
+        age = n - self._start[slot] + 1
+        n_valid = self._valid[slot].sum(axis=1)
+        eligible = within & (age >= W) & (n_valid >= conf.required_observations)
+        status = np.full(N, Status.TOO_SHORT, np.int8)
+        status[is_new] = Status.NEW
+        status[eligible] = Status.IN_BA
+        status[jump] = Status.REINITIALISED
+        status[finite & ~within] = Status.BEYOND_DEPTH_CAP
+        status[~finite] = Status.INVALID_DEPTH
+        self._eligible[:] = False
+        self._eligible[slot] = eligible
+        self._status[slot] = status
+
+        self._kp_tracks.append(assigned.copy())
+        self._last_ts = ts_us
+        self._n += 1
+        return TrackFrame(ts_us=ts_us, frame_index=n, track_ids=assigned, status=status, in_ba=eligible)
+
+    def _compact(self, keep: np.ndarray) -> None:
+        for name in (
+            "_ids", "_start", "_last_seen", "_last_valid_frame", "_last_valid_pt", "_eligible", "_status",
+            "_uv", "_depth", "_pts", "_obs", "_valid",
+        ):  # fmt: skip
+            setattr(self, name, getattr(self, name)[keep])
+
+    def _append(self, k: int, n: int) -> None:
+        W = self.conf.window
+        self._ids = np.concatenate([self._ids, self._next_id - k + np.arange(k)])
+        self._start = np.concatenate([self._start, np.full(k, n)])
+        self._last_seen = np.concatenate([self._last_seen, np.full(k, n)])
+        self._last_valid_frame = np.concatenate([self._last_valid_frame, np.full(k, -1)])
+        self._last_valid_pt = np.concatenate([self._last_valid_pt, np.full((k, 3), np.nan)])
+        self._eligible = np.concatenate([self._eligible, np.zeros(k, bool)])
+        self._status = np.concatenate([self._status, np.full(k, Status.NEW, np.int8)])
+        self._uv = np.concatenate([self._uv, np.full((k, W, 2), np.nan)])
+        self._depth = np.concatenate([self._depth, np.full((k, W), np.nan)])
+        self._pts = np.concatenate([self._pts, np.full((k, W, 3), np.nan)])
+        self._obs = np.concatenate([self._obs, np.zeros((k, W), bool)])
+        self._valid = np.concatenate([self._valid, np.zeros((k, W), bool)])
+
+    # ------------------------------------------------------------------ window
+    def window(self) -> TrackWindow:
+        """The current frame's BA window: eligible tracks, frames oldest → newest.
+
+        Raises:
+            RuntimeError: before the first ``update``.
+        """
+        if self._n == 0:
+            raise RuntimeError("TrackManager.window: no frame has been added yet")
+        W = self.conf.window
+        last = self._n - 1
+        frames = np.arange(max(0, last - W + 1), last + 1)
+        cols = frames % W
+        el = self._eligible
+        cur = self._last_seen == last
+        other = cur & ~el
+        return TrackWindow(
+            ts_us=self._ring_ts[cols].copy(),
+            track_ids=self._ids[el].copy(),
+            uv=self._uv[el][:, cols],
+            depth_m=self._depth[el][:, cols],
+            points_cam=self._pts[el][:, cols],
+            mask=self._valid[el][:, cols],
+            other_track_ids=self._ids[other].copy(),
+            other_status=self._status[other].copy(),
+        )

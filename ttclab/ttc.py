@@ -1,0 +1,333 @@
+"""Per-frame TTC decision from a track window (DESIGN.md §1, §3).
+
+``ttc_for_window`` turns the eligible tracks of the current window into per-track relative
+trajectories, least-squares velocities on the real timestamps, closest points of approach and TTCs,
+and picks the minimum-TTC track and its motion primitive. Switches for ablations:
+
+* ``lifting="per-observation"`` (default): each observation's own lifted point, de-rotated and scaled
+  by the bundle adjustment, r(t_k) = R_nᵀ R_k s_k q_k. Safe for moving obstacles: an independently
+  moving point keeps its own motion in the trajectory.
+* ``lifting="static-landmark"``: the BA landmark p_j seen from each camera centre, r(t_k) =
+  R_nᵀ(p_j − t_k) — what the paper's text implies ("velocity of the post-bundle-adjustment
+  keypoints"). A static landmark can only move relative to the camera by the ego-motion, so an
+  obstacle's own motion is lost (and it is flagged as an outlier by the robust BA anyway).
+* ``frame="current"`` (default) expresses every r(t_k) in the current camera's axes (rotation
+  compensated, DESIGN §3); ``frame="camera"`` keeps each sample in its own camera's axes (the paper-
+  literal time derivative of depth, where camera rotation makes apparent motion).
+* ``use_sba=False`` skips the bundle adjustment: raw lifted points q_k in their own camera frames.
+
+Statuses per track: BA_OUTLIER (rejected by the robust BA and therefore skipped: static-landmark
+lifting, or ``use_ba_outliers=False``), GROUND (excluded by a caller's mask, e.g.
+``ttclab.ground``), TOO_SHORT (fewer than ``min_samples`` valid samples or no time spread), NO_RISK
+(|CPA| > cpa_max_m), RECEDING (not approaching, TTC = ∞), TTC_VALID and MIN_TTC (the chosen one).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .geometry import (
+    GeometryConfig,
+    closest_point_of_approach,
+    landmark_trajectories,
+    least_squares_velocity,
+    motion_primitive,
+    relative_trajectories,
+    time_to_collision,
+)
+from .sba import SBAConfig, SBAResult, solve_window
+from .tracking import Status, TrackFrame, TrackingConfig, TrackWindow
+
+__all__ = [
+    "BackendPreset",
+    "DecisionConfig",
+    "FrameDecision",
+    "keypoint_status",
+    "preset",
+    "ttc_for_window",
+    "with_geometry",
+]
+
+
+@dataclass(frozen=True)
+class DecisionConfig:
+    """Settings of the per-frame TTC decision.
+
+    Attributes:
+        geometry: thresholds (depth cap, CPA 3 m, alarm TTC 1 s, primitive tie rule).
+        lifting: "per-observation" | "static-landmark" (module docstring).
+        frame: "current" (rotation-compensated) | "camera" (each sample in its own camera axes).
+        use_sba: run / use the scaled bundle adjustment (off: raw lifted points).
+        min_samples: valid samples a track needs for a velocity (≥ 2).
+        use_ba_outliers: with per-observation lifting, tracks rejected by the robust BA still get a
+            TTC (they did not shape the poses, but their own motion is real: moving obstacles); False
+            marks them BA_OUTLIER and skips them. Static-landmark lifting always skips them.
+        sba: solver settings used when ``ttc_for_window`` has to run the BA itself.
+    """
+
+    geometry: GeometryConfig = field(default_factory=GeometryConfig)
+    lifting: str = "per-observation"
+    frame: str = "current"
+    use_sba: bool = True
+    min_samples: int = 2
+    use_ba_outliers: bool = True
+    sba: SBAConfig = field(default_factory=SBAConfig)
+
+    def __post_init__(self) -> None:
+        if self.lifting not in ("per-observation", "static-landmark"):
+            raise ValueError(f"DecisionConfig.lifting must be 'per-observation' or 'static-landmark', "
+                             f"got {self.lifting!r}")  # fmt: skip
+        if self.frame not in ("current", "camera"):
+            raise ValueError(f"DecisionConfig.frame must be 'current' or 'camera', got {self.frame!r}")
+        if self.lifting == "static-landmark" and not self.use_sba:
+            raise ValueError(
+                "DecisionConfig: lifting='static-landmark' needs use_sba=True (landmarks come from the BA)"
+            )
+        if self.min_samples < 2:
+            raise ValueError(f"DecisionConfig.min_samples must be >= 2, got {self.min_samples}")
+
+
+@dataclass
+class FrameDecision:
+    """The decision of one frame.
+
+    Attributes:
+        ts_us: current frame timestamp.
+        track_ids: (M,) ids of the window's tracks.
+        status: (M,) int8 ``Status`` per track.
+        ttc_s: (M,) TTC per track (inf = not approaching, NaN = no estimate for that track).
+        cpa: (M, 3) closest point of approach in the current camera frame (m).
+        velocity: (M, 3) relative velocity (m/s), current camera axes (or camera axes, frame="camera").
+        position: (M, 3) relative position now, r(t_n).
+        min_ttc_s: frame minimum TTC over TTC_VALID tracks (inf: tracks but none approaching within
+            the CPA; NaN: no estimate, see ``reason``).
+        chosen_track_id: id of the minimum-TTC track (−1 if none).
+        primitive: (2,) unit ground-plane motion (m_x, m_z) away from its CPA (NaN if none).
+        alarm: min_ttc_s < geometry.alarm_ttc_s.
+        reason: why there is no estimate (None when there is one).
+        sba: the bundle-adjustment result used (None without BA).
+        ba_outlier: (M,) bool, tracks the robust BA rejected (with per-observation lifting they still
+            get a TTC, de-rotated with the inliers' poses: an independently moving obstacle is exactly
+            such a track).
+    """
+
+    ts_us: int
+    track_ids: np.ndarray
+    status: np.ndarray
+    ttc_s: np.ndarray
+    cpa: np.ndarray
+    velocity: np.ndarray
+    position: np.ndarray
+    min_ttc_s: float
+    chosen_track_id: int
+    primitive: np.ndarray
+    alarm: bool
+    reason: str | None = None
+    sba: SBAResult | None = None
+    ba_outlier: np.ndarray | None = None
+
+    @property
+    def has_estimate(self) -> bool:
+        return self.reason is None
+
+    @property
+    def n_in_ba(self) -> int:
+        """Tracks that entered the decision as BA inliers."""
+        return int(np.sum(self.status != Status.BA_OUTLIER))
+
+
+def _empty_decision(
+    window: TrackWindow, reason: str, status: np.ndarray | None = None, sba: SBAResult | None = None
+) -> FrameDecision:
+    M = window.n_tracks
+    return FrameDecision(
+        ts_us=int(window.ts_us[-1]) if len(window.ts_us) else -1,
+        track_ids=window.track_ids.copy(),
+        status=np.full(M, Status.IN_BA, np.int8) if status is None else status,
+        ttc_s=np.full(M, np.nan),
+        cpa=np.full((M, 3), np.nan),
+        velocity=np.full((M, 3), np.nan),
+        position=np.full((M, 3), np.nan),
+        min_ttc_s=float("nan"),
+        chosen_track_id=-1,
+        primitive=np.full(2, np.nan),
+        alarm=False,
+        reason=reason,
+        sba=sba,
+    )
+
+
+def ttc_for_window(
+    window: TrackWindow,
+    conf: DecisionConfig | None = None,
+    sba_result: SBAResult | None = None,
+    exclude: np.ndarray | None = None,
+) -> FrameDecision:
+    """Per-track TTC / CPA / status and the frame decision for the current window.
+
+    Args:
+        window: the track manager's window (frames oldest → newest, last = now).
+        conf: decision settings.
+        sba_result: a BA solution of this window (computed here with ``conf.sba`` when None and
+            ``conf.use_sba``).
+        exclude: optional (M,) bool, tracks that are not obstacles (e.g. traversable ground): they get
+            status GROUND and never become the minimum.
+
+    Returns:
+        ``FrameDecision``; no estimate (``reason`` set, ``min_ttc_s`` NaN) when the window has no
+        tracks, the BA has no estimate, or no track has a velocity.
+    """
+    conf = conf or DecisionConfig()
+    geo = conf.geometry
+    M = window.n_tracks
+    if M == 0:
+        return _empty_decision(window, "no track eligible for BA (none seen for the whole window)")
+    if window.n_frames < 2:
+        return _empty_decision(window, "window has a single frame: no velocity")
+    status = np.full(M, Status.IN_BA, np.int8)
+    mask = window.mask.copy()
+    if conf.use_sba:
+        sba = sba_result if sba_result is not None else solve_window(window.points_cam, window.mask, conf.sba)
+        if not sba.ok:
+            return _empty_decision(window, f"sba: {sba.reason}", status, sba)
+        ba_outlier = ~sba.inliers
+        if conf.lifting == "static-landmark" or not conf.use_ba_outliers:
+            status[ba_outlier] = Status.BA_OUTLIER
+        if conf.lifting == "per-observation":
+            if conf.frame == "current":
+                r = relative_trajectories(window.points_cam, sba.s, sba.R)
+            else:  # own camera axes, BA scale only
+                r = window.points_cam * sba.s[None, :, None]
+        else:
+            ref = -1 if conf.frame == "current" else None
+            # a landmark exists at every window time; the samples where the track was seen are used
+            r = landmark_trajectories(sba.landmarks, sba.s, sba.R, sba.t, ref=ref)
+    else:
+        sba = None
+        ba_outlier = np.zeros(M, bool)
+        r = window.points_cam
+    usable = status != Status.BA_OUTLIER
+    r = np.where(usable[:, None, None], r, np.nan)
+    if exclude is not None:
+        exclude = np.asarray(exclude, dtype=bool).reshape(-1)
+        if exclude.shape != (M,):
+            raise ValueError(f"ttc_for_window: exclude has shape {exclude.shape}, expected ({M},)")
+        status[exclude & usable] = Status.GROUND
+        usable &= ~exclude
+    t_s = window.t_s
+    v = least_squares_velocity(t_s, np.where(mask[..., None], r, 0.0), mask)
+    few = mask.sum(axis=1) < conf.min_samples
+    v[few] = np.nan
+    r_now = np.where(mask[:, -1:], r[:, -1], np.nan)
+    # the track's current sample is always valid for an eligible track; a fit value otherwise
+    missing_now = ~mask[:, -1]
+    if missing_now.any():
+        t_mean = np.array([t_s[m].mean() if m.any() else np.nan for m in mask[missing_now]])
+        r_mean = np.nanmean(np.where(mask[missing_now][..., None], r[missing_now], np.nan), axis=1)
+        r_now[missing_now] = r_mean + v[missing_now] * (0.0 - t_mean)[:, None]
+    novel = ~np.isfinite(v).all(axis=1) | ~np.isfinite(r_now).all(axis=1)
+    status[usable & novel] = Status.TOO_SHORT
+    usable &= ~novel
+    cpa, _ = closest_point_of_approach(r_now, v)
+    ttc = time_to_collision(r_now, v)
+    far = np.linalg.norm(cpa, axis=1) > geo.cpa_max_m
+    beyond = r_now[:, 2] > geo.depth_cap_m
+    status[usable & (far | beyond)] = Status.NO_RISK
+    usable &= ~(far | beyond)
+    recede = ~np.isfinite(ttc)
+    status[usable & recede] = Status.RECEDING
+    usable &= ~recede
+    status[usable] = Status.TTC_VALID
+    ttc_out = np.where(novel, np.nan, ttc)
+    if not np.any(~novel):
+        return _empty_decision(window, "no track with a velocity estimate", status, sba)
+    if usable.any():
+        cand = np.flatnonzero(usable)
+        best = cand[np.argmin(ttc[cand])]
+        status[best] = Status.MIN_TTC
+        min_ttc = float(ttc[best])
+        chosen = int(window.track_ids[best])
+        prim = motion_primitive(cpa[best], geo.tie_cpa_m)
+    else:
+        min_ttc, chosen, prim = float("inf"), -1, np.full(2, np.nan)
+    return FrameDecision(
+        ts_us=int(window.ts_us[-1]),
+        track_ids=window.track_ids.copy(),
+        status=status,
+        ttc_s=ttc_out,
+        cpa=cpa,
+        velocity=v,
+        position=r_now,
+        min_ttc_s=min_ttc,
+        chosen_track_id=chosen,
+        primitive=prim,
+        alarm=bool(min_ttc < geo.alarm_ttc_s),
+        reason=None,
+        sba=sba,
+        ba_outlier=ba_outlier,
+    )
+
+
+def keypoint_status(frame: TrackFrame, decision: FrameDecision | None) -> np.ndarray:
+    """Per-keypoint statuses of the current frame, with the decision's statuses for tracks in the window.
+
+    Args:
+        frame: the ``TrackManager.update`` result of the current frame.
+        decision: its ``ttc_for_window`` result (None: the track manager's statuses only).
+
+    Returns:
+        (N,) int8 statuses (one per current keypoint).
+    """
+    out = frame.status.copy()
+    if decision is None or len(decision.track_ids) == 0:
+        return out
+    order = np.argsort(decision.track_ids)
+    ids = decision.track_ids[order]
+    pos = np.clip(np.searchsorted(ids, frame.track_ids), 0, len(ids) - 1)
+    hit = ids[pos] == frame.track_ids
+    out[hit] = decision.status[order][pos[hit]]
+    return out
+
+
+@dataclass(frozen=True)
+class BackendPreset:
+    """The back-end part of a named configuration (DESIGN.md §1)."""
+
+    tracking: TrackingConfig
+    sba: SBAConfig
+    decision: DecisionConfig
+
+
+def preset(name: str) -> BackendPreset:
+    """Back-end settings of the two named configurations.
+
+    * ``"paper"``: the paper as literally described — window 5 seen in all 5 frames, depth cap 20 m,
+      jump 2 m, lag-1 matching only, static-landmark lifting with each sample in its own camera axes
+      (velocity of the post-BA keypoints, TTC = d / max(−v, 0) on the optical axis), no robust
+      rejection in the BA (XM has none), uniform weights.
+    * ``"default"``: ttclab's choices — lag-2 matching (bridges one dropout, 4 of 5 frames suffice),
+      per-observation lifting, rotation-compensated relative motion, depth-relative weights, robust
+      BA rejecting moving points and bad depth.
+    """
+    if name == "paper":
+        sba = SBAConfig(weights="uniform", robust_max_rounds=0)
+        return BackendPreset(
+            tracking=TrackingConfig(window=5, depth_cap_m=20.0, jump_m=2.0, max_lag=1),
+            sba=sba,
+            decision=DecisionConfig(lifting="static-landmark", frame="camera", use_sba=True, sba=sba),
+        )
+    if name == "default":
+        sba = SBAConfig()
+        return BackendPreset(
+            tracking=TrackingConfig(window=5, depth_cap_m=20.0, jump_m=2.0, max_lag=2, min_observations=4),
+            sba=sba,
+            decision=DecisionConfig(lifting="per-observation", frame="current", use_sba=True, sba=sba),
+        )
+    raise ValueError(f"unknown back-end preset {name!r}: expected 'paper' or 'default'")
+
+
+def with_geometry(conf: DecisionConfig, **geometry_overrides) -> DecisionConfig:
+    """A copy of ``conf`` with some ``GeometryConfig`` fields replaced (for sweeps)."""
+    return replace(conf, geometry=replace(conf.geometry, **geometry_overrides))
