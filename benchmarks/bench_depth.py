@@ -52,7 +52,7 @@ def bench_stereo(repeats: int, work: Path) -> list[tuple[str, str, float]]:
     return rows
 
 
-def depth_anything_small(max_depth: float = 80.0):
+def depth_anything_small(max_depth: int = 80):
     """The Depth Anything V2 Small metric architecture with random weights (RESOURCES.md config)."""
     import torch
     from transformers import DepthAnythingConfig, DepthAnythingForDepthEstimation, Dinov2Config

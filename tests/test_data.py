@@ -251,6 +251,14 @@ def test_m3ed_without_ground_truth(tmp_path):
     seq.close()
 
 
+def test_poses_from_depth_gt_when_pose_gt_is_absent(tmp_path):
+    prefix = write_m3ed(tmp_path, pose_gt=False)
+    with open_sequence(prefix) as seq:
+        assert seq.has_poses and seq.has_depth_gt
+        got = seq.world_T_cam_at(POSE_TS_US[1])[0]
+        np.testing.assert_allclose(got, WORLD_T_PL[1] @ T_RGB_TO_PL, atol=1e-12)
+
+
 def test_index_out_of_range(m3ed):
     with open_sequence(m3ed) as seq:
         with pytest.raises(FrameIndexError, match=r"frame index 6 out of range \(valid 0\.\.5"):
@@ -371,6 +379,9 @@ def _replace(key, path, value):
         ("pose_gt", "/Cn_T_C0", np.ones((3, 3, 4)), r"/Cn_T_C0: expected shape \(\*, 4, 4\)"),
         ("depth_gt", "/ts", np.arange(2.0), r"seq_depth_gt\.h5:/ts: expected shape \(3\)"),
         ("data", "/ovc/rgb/calib/resolution", np.array([10, 10]), r"does not match the frames' size 64x48"),
+        ("data", "/ovc/rgb/calib/T_to_prophesee_left", 2 * np.eye(4), r"T_to_prophesee_left: expected a rig"),
+        ("pose_gt", "/Cn_T_C0", np.tile(np.diag([1.0, 1, 1, 0]), (3, 1, 1)), r"entry 0 is not"),
+        ("data", "/ovc/rgb/calib/camera_model", "omni", r"camera_model: 'omni' is not supported"),
     ],
 )
 def test_malformed_datasets(tmp_path, key, path, value, message):
@@ -612,13 +623,13 @@ def test_cli_info_text(tum_dir, tmp_path, capsys):
     assert "37 over 1.200 s" in out and "640x480" in out and "fx=517.300" in out
     assert "stereo      no" in out
     assert cli_main(["info", str(tmp_path / "missing")]) == 2
-    assert "no such file, folder or M3ED prefix" in capsys.readouterr().out
+    assert "no such file, folder or M3ED prefix" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------------------------------------
 # the generator's scenes through the same reader (analytic truth as the reference)
 
-SCENE = dict(duration_s=1.0, resolution_scale=0.125, progress=False)
+SCENE = dict(duration_s=2.0, resolution_scale=0.125, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -644,27 +655,31 @@ def test_synthetic_scene_poses_match_truth(wall_scene):
 
 
 def test_synthetic_depth_gt_moved_to_rgb_time_matches_rendered_depth(wall_scene):
-    """LiDAR-like depth_gt (event camera, ~10 Hz, offset clock) lifted, moved to RGB time and projected into
-    the RGB image agrees with the generator's exact RGB depth; without the time alignment it does not."""
+    """LiDAR-like depth_gt (event camera, 10 Hz, clock offset 13 ms) lifted, moved to RGB time and projected
+    into the RGB image agrees with the generator's exact RGB depth; without the time alignment it does not."""
     from ttclab.geometry import project_points
 
+    def rel_errors(seq, i, pts):
+        uv, z = project_points(pts, seq.K, seq.dist)
+        W, H = seq.image_size
+        ok = np.isfinite(uv).all(1) & (z > 0)
+        px = np.rint(uv[ok]).astype(int)
+        inside = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)
+        ref = seq.truth.rgb_depth_m(i)[px[inside, 1], px[inside, 0]]
+        rel = np.abs(z[ok][inside] - ref) / ref
+        return rel[np.isfinite(rel)]
+
     with open_sequence(wall_scene) as seq:
-        errs_aligned, errs_raw = [], []
-        for i in range(0, len(seq), 4):
+        speed = np.linalg.norm(seq.truth.camera_velocity_w, axis=1)
+        checked = 0
+        for i in range(len(seq)):
             j, dt = seq.nearest_depth(i)
-            assert dt != 0  # the generator's depth clock is offset by 13 ms
-            truth_d = seq.truth.rgb_depth_m(i)
-            for pts, errs in ((seq.depth_points_at(i), errs_aligned), (seq.depth_points_in_rgb(j), errs_raw)):
-                uv, z = project_points(pts, seq.K, seq.dist)
-                W, H = seq.image_size
-                px = np.rint(uv).astype(int, copy=False) if np.isfinite(uv).all() else None
-                ok = np.isfinite(uv).all(1) & (z > 0)
-                px = np.rint(uv[ok]).astype(int)
-                inside = (px[:, 0] >= 0) & (px[:, 0] < W) & (px[:, 1] >= 0) & (px[:, 1] < H)
-                ref = truth_d[px[inside, 1], px[inside, 0]]
-                rel = np.abs(z[ok][inside] - ref) / ref
-                errs.append(rel[np.isfinite(rel)])
-        aligned, raw = np.concatenate(errs_aligned), np.concatenate(errs_raw)
-        assert len(aligned) > 1000
-        assert np.median(aligned) < 0.01 and np.mean(aligned < 0.03) > 0.9
-        assert np.median(aligned) < 0.5 * np.median(raw)
+            if speed[i] < 0.5 or abs(dt) < 20_000:  # standing start, or depth nearly simultaneous
+                continue
+            aligned = rel_errors(seq, i, seq.depth_points_at(i))
+            raw = rel_errors(seq, i, seq.depth_points_in_rgb(j))
+            assert len(aligned) > 1000
+            assert np.median(aligned) < 1e-3 and np.mean(aligned < 0.03) > 0.9
+            assert np.median(aligned) < 0.3 * np.median(raw), (i, dt)
+            checked += 1
+        assert checked >= 8

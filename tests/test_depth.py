@@ -23,6 +23,7 @@ from ttclab.depth import (
     DepthConfig,
     DepthError,
     SimulatedMonocularConfig,
+    StereoSGBMConfig,
     depth_metrics,
     fill_small_holes,
     make_depth_backend,
@@ -194,7 +195,8 @@ def test_simulated_noise_abs_rel_matches_configured_level():
         abs_rel = depth_metrics(preds, np.stack(seq.maps)).loc["all", "abs_rel"]
         # correlation length 0.02·320 = 6.4 px -> ~150 independent samples per frame, 3000 pooled:
         # relative standard error of E|n| ≈ 0.6/sqrt(3000) = 1.1 %; allow 5 %
-        assert abs_rel == pytest.approx(level * 0.06 * np.sqrt(2 / np.pi), rel=0.05)
+        sigma = SimulatedMonocularConfig().noise_rel
+        assert abs_rel == pytest.approx(level * sigma * np.sqrt(2 / np.pi), rel=0.05)
 
 
 def test_simulated_edges_and_far_compression():
@@ -507,11 +509,113 @@ def test_unidepth_adapter_plumbing_with_fake_module(monkeypatch):
 def test_factory_rejects_unknown_names_and_bad_configs():
     with pytest.raises(DepthError, match="unknown depth back-end"):
         make_depth_backend("midas")
-    from ttclab.depth import StereoSGBMConfig
-
     with pytest.raises(DepthError, match="multiple of 16"):
         make_depth_backend("stereo-sgbm", DepthConfig(stereo=StereoSGBMConfig(num_disparities=100)))
     with pytest.raises(DepthError, match="ximgproc"):
         make_depth_backend("stereo-sgbm", DepthConfig(stereo=StereoSGBMConfig(wls=True)))
     with pytest.raises(DepthError, match="path is required"):
         make_depth_backend("cache")
+
+
+# ------------------------------------------------------------------------- synthetic M3ED layout
+STEREO_SCENE = dict(duration_s=0.4, resolution_scale=0.5, progress=False)  # 640x400, 10 frames
+CROSSING_SCENE = dict(duration_s=1.2, resolution_scale=0.125, progress=False)  # 160x100, 30 frames
+
+
+@pytest.fixture(scope="module")
+def stereo_seq(make_scene):
+    from ttclab.data import open_sequence
+
+    return open_sequence(make_scene("wall-approach", seed=0, **STEREO_SCENE))
+
+
+@pytest.fixture(scope="module")
+def crossing_seq(make_scene):
+    from ttclab.data import open_sequence
+
+    return open_sequence(make_scene("crossing-pedestrian", seed=0, **CROSSING_SCENE))
+
+
+def test_stereo_sgbm_against_analytic_depth(stereo_seq):
+    seq = stereo_seq
+    be = make_depth_backend("stereo-sgbm")
+    frames = [0, 5, 9]
+    preds = np.stack([be.predict(seq, i) for i in frames])
+    gts = np.stack([seq.truth.rgb_depth_m(i) for i in frames])
+    oid = np.stack([seq.truth.object_id(i) for i in frames])
+    assert preds.shape[1:] == (400, 640)
+    t = depth_metrics(preds, gts, max_depth_m=20.0)
+    wall = depth_metrics(np.where(oid == 1, preds, np.nan), np.where(oid == 1, gts, np.nan)).loc["all"]
+    # Bound: f·B = 500 px · 0.12 m = 60 px·m at 640x400, so the wall at ~8 m has d ≈ 7.5 px; SGBM's
+    # sub-pixel error (~0.3-0.4 px on this texture) is ≈ 5 % there, and the slanted, weakly textured
+    # ground plus the fattening at object edges add more. Measured (seed 0): AbsRel 0.062 (≤ 20 m),
+    # wall AbsRel 0.049 with scale bias 1.023, coverage 0.81. A wrong baseline, rectification rotation
+    # or RGB transform gives errors of tens of percent, far above these bounds.
+    assert t.loc["all", "abs_rel"] < 0.09
+    assert t.loc["all", "delta1"] > 0.93
+    assert t.loc["all", "coverage"] > 0.7
+    assert wall["abs_rel"] < 0.07 and 0.95 < wall["scale_bias"] < 1.06 and wall["coverage"] > 0.85
+    # the texture filter trades coverage for accuracy (measured: coverage 0.81 -> 0.36, AbsRel 0.062 -> 0.05)
+    textured = make_depth_backend("stereo-sgbm", DepthConfig(stereo=StereoSGBMConfig(min_texture_std=4.0)))
+    tt = depth_metrics(np.stack([textured.predict(seq, i) for i in frames]), gts, max_depth_m=20.0).loc["all"]
+    assert tt["coverage"] < 0.8 * t.loc["all", "coverage"] and tt["abs_rel"] < t.loc["all", "abs_rel"]
+
+
+def test_simulated_default_level_on_synthetic_scene(stereo_seq):
+    seq = stereo_seq
+    be = make_depth_backend("simulated-monocular")
+    frames = range(0, len(seq), 3)
+    preds = np.stack([be.predict(seq, i) for i in frames])
+    t = depth_metrics(preds, np.stack([seq.truth.rgb_depth_m(i) for i in frames]), max_depth_m=80)
+    # published UniDepth-class outdoor AbsRel band 0.07-0.10 (SimulatedMonocularConfig); measured 0.076
+    assert 0.065 < t.loc["all", "abs_rel"] < 0.10
+    # median gt/pred = 1 / (1.04 · frame jitter) ≈ 0.96 ± jitter/sqrt(frames)
+    assert 0.93 < t.loc["all", "scale_bias"] < 0.995
+
+
+def test_sensor_m3ed_layout_matches_truth_except_moving_objects(crossing_seq):
+    seq = crossing_seq
+    be = make_depth_backend("sensor")
+    moving_ids = [k + 1 for k, moving in enumerate(seq.truth.objects["moving"]) if moving]
+    frames = range(len(seq))
+    offsets = np.array([seq.nearest_depth(i)[1] for i in frames])
+    assert np.abs(offsets).max() > 30_000  # depth_gt really is moved in time (10 Hz vs 25 Hz, offset clock)
+    preds = np.stack([be.predict(seq, i) for i in frames])
+    gts = np.stack([seq.truth.rgb_depth_m(i) for i in frames])
+    moving = np.isin(np.stack([seq.truth.object_id(i) for i in frames]), moving_ids)
+    assert moving.sum() > 1000  # the pedestrians are in view
+    static = depth_metrics(np.where(moving, np.nan, preds), np.where(moving, np.nan, gts), max_depth_m=20)
+    mover = depth_metrics(np.where(moving, preds, np.nan), np.where(moving, gts, np.nan), max_depth_m=20)
+    # Static world: only resampling error remains (a 160x90 depth grid splatted into 160x100 pixels,
+    # lens distortion, depth edges): measured AbsRel 0.015, median scale 1.000, delta1 0.997, coverage
+    # 0.84 (the event camera sees less of the ground than the RGB camera). The moving pedestrians break the
+    # static-world time alignment: measured AbsRel 0.028 pooled, up to 0.07 in single frames.
+    s_all = static.loc["all"]
+    assert s_all["abs_rel"] < 0.025 and abs(s_all["scale_bias"] - 1) < 0.005 and s_all["delta1"] > 0.99
+    assert s_all["coverage"] > 0.75
+    assert mover.loc["all", "abs_rel"] > 1.5 * s_all["abs_rel"]
+
+
+def test_cache_entry_of_wrong_shape_is_a_clear_error(tmp_path):
+    seq = FakeSeq(edge_scene(12, 16))
+    DepthCache(tmp_path).write("fake", "counting", int(seq.ts_us[0]), np.ones((5, 5), np.float32))
+    from ttclab.depth import CachedDepth
+
+    be = CachedDepth(DepthConfig(cache=CacheConfig(path=str(tmp_path))), inner=CountingDepth())
+    with pytest.raises(DepthError, match="has shape"):
+        be.predict(seq, 0)
+
+
+def test_radtan_projection_matches_opencv():
+    from ttclab.depth import _project_radtan
+
+    rng = np.random.default_rng(3)
+    pts = np.column_stack([rng.uniform(-3, 3, 500), rng.uniform(-2, 2, 500), rng.uniform(0.5, 30, 500)])
+    K = np.array([[517.3, 0.0, 318.6], [0.0, 516.5, 255.3], [0.0, 0.0, 1.0]])
+    for dist in (np.array([0.2624, -0.9531, -0.0054, 0.0026, 1.1633]), np.array([-0.05, 0.01, 3e-4, -2e-4])):
+        ref, _ = cv2.projectPoints(pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, dist)
+        uv, z = _project_radtan(pts, K, dist)
+        np.testing.assert_allclose(uv, ref.reshape(-1, 2), atol=1e-6)
+        np.testing.assert_array_equal(z, pts[:, 2])
+    uv, _ = _project_radtan(np.array([[0.0, 0.0, -1.0]]), K, None)
+    assert np.isnan(uv).all()

@@ -17,10 +17,13 @@ from ttclab.features import (
     Features,
     Matches,
     chain_tracks,
+    load_frames,
+    low_contrast_mask,
     make_frontend,
     match_coverage,
     match_to_history,
     refine_subpixel,
+    sequence_statistics,
     track_lengths,
 )
 from ttclab.geometry import lift_pixels, project_points, transform_points
@@ -450,3 +453,66 @@ def test_superpoint_superglue_missing_or_wrong_weights(tmp_path, monkeypatch):
     monkeypatch.setenv("TTCLAB_SUPERGLUE_WEIGHTS", str(tmp_path / "superglue_indoor.pth"))
     with pytest.raises(FeatureError, match="published architecture"):
         make_frontend("superpoint-superglue")
+
+
+def test_match_to_history_feeds_track_manager(tum_frames):
+    """The matches dict drives ttclab.tracking: matched keypoints continue the track of their partner."""
+    tracking = pytest.importorskip("ttclab.tracking")
+    rgb, depth, _ = tum_frames
+    fe = make_frontend("orb", FeatureConfig(match_lags=(1, 2)))
+    tm = tracking.TrackManager(tracking.TrackingConfig(window=3))
+    history, frames_out = [], []
+    for i, im in enumerate(rgb):
+        f = fe.detect(im)
+        matches = match_to_history(fe, history, f)
+        assert sorted(matches) == [lag for lag in (1, 2) if lag <= i]
+        ij = np.round(f.keypoints).astype(int)
+        frames_out.append(
+            tm.update(1000 + 33_000 * i, f.keypoints, depth[i][ij[:, 1], ij[:, 0]], matches, K_FR1, DIST_FR1)
+        )
+        history.append(f)
+    lag1 = match_to_history(fe, history[:1], history[1], lags=(1,))[1]
+    np.testing.assert_array_equal(frames_out[1].track_ids[lag1[:, 1]], frames_out[0].track_ids[lag1[:, 0]])
+    assert len(np.intersect1d(frames_out[2].track_ids, frames_out[0].track_ids)) > 200
+
+
+def test_low_contrast_mask_hand_worked():
+    img = np.zeros((40, 60, 3), np.uint8)
+    img[:, :30] = 20  # dark, flat
+    img[:, 30:] = 200  # bright, flat
+    rng = np.random.default_rng(0)
+    img[:20, 30:] = rng.integers(100, 255, (20, 30, 1), dtype=np.uint8)  # bright, textured
+    m = low_contrast_mask(img, dark_level=50, min_std=8, window_px=5)
+    assert m[:, :25].all()  # dark
+    assert m[30:, 35:].all()  # bright but flat
+    assert not m[5:15, 35:55].any()  # bright textured
+
+
+def test_sequence_statistics_consistent(tum_frames):
+    rgb = tum_frames[0]
+    fe = make_frontend("orb", FeatureConfig(max_keypoints=300))
+    st = sequence_statistics(fe, rgb, cell_px=32)
+    assert len(st.features) == 3 and len(st.matches) == 2
+    assert st.detect_ms.shape == (3,) and st.match_ms.shape == (2,) and np.all(st.detect_ms > 0)
+    kp0 = st.features[0].keypoints[st.matches[0].pairs[:, 0]]
+    assert st.coverage[0] == pytest.approx(match_coverage(kp0, (640, 480), 32))
+    assert np.all(np.isnan(st.coverage_objects))  # TUM has no object ids
+    # every keypoint belongs to exactly one track
+    assert st.track_lengths.sum() == sum(len(x) for x in st.features)
+    assert st.track_lengths.max() <= 3
+    row = st.summary(min_track_len=3)
+    assert row["frontend"] == "orb" and row["tracks_ge_3"] == int((st.track_lengths >= 3).sum())
+    with pytest.raises(FeatureError, match="at least 2 frames"):
+        sequence_statistics(fe, rgb[:1])
+
+
+def test_load_frames_from_sequence(tum_dir):
+    data = pytest.importorskip("ttclab.data")
+    seq = data.open_sequence(tum_dir, require_ground_truth=False)
+    frames, ids = load_frames(seq, start=2, n_frames=3, scale=0.5)
+    assert len(frames) == 3 and frames[0].shape == (240, 320, 3) and frames[0].dtype == np.uint8
+    assert ids is None
+    full, _ = load_frames(seq, start=len(seq) - 2, n_frames=10)
+    assert len(full) == 2
+    with pytest.raises(FeatureError, match="need 2"):
+        load_frames(seq, start=len(seq) - 1, n_frames=5)

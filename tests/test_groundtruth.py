@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.spatial.transform import Rotation
 
@@ -180,6 +181,16 @@ def test_missing_depth_and_pose_range():
     assert not last.has_gt
 
 
+def test_rgb_fov_only_keeps_points_in_the_image():
+    # K: f = 100 px, 100x100 image ⇒ |x/z| < 0.5 is inside; the closest point is outside the image
+    pts = np.array([[0.0, 0.0, 3.0], [1.5, 0.0, 2.0]])
+    seq = _MovingCamera(pts, speed=1.0, yaw_rate=0.0)
+    every = gt.label_frame(gt.LabelConfig(ground=NO_GROUND), seq, 5)
+    fov = gt.label_frame(gt.LabelConfig(ground=NO_GROUND, rgb_fov_only=True), seq, 5)
+    assert every.min_ttc_s == pytest.approx(2.0) and every.n_points == 2
+    assert fov.min_ttc_s == pytest.approx(3.0) and fov.n_points == 1
+
+
 def test_true_motion_needs_synthetic_truth():
     seq = _MovingCamera(np.zeros((1, 3)), 1.0, 0.0)
     with pytest.raises(ValueError, match="true-motion"):
@@ -213,3 +224,115 @@ def test_tum_clip_labels(tum_dir):
     assert 2.0 <= np.median(ttc) <= 3.5  # README: per-pixel TTC mostly 2-3.5 s
     assert np.mean((ttc >= 2.0) & (ttc <= 3.5)) > 0.6
     assert (df["n_points"][np.isfinite(df["min_ttc_s"])] > 10_000).all()
+
+
+# ------------------------------------------------------------------------------------------------------
+# synthetic presets against the generator's analytic truth (acceptance of issue 2)
+
+WALL = dict(resolution_scale=0.125, progress=False)  # 160x100, the full 10 s approach
+STAND = dict(resolution_scale=0.125, duration_s=7.0, progress=False)  # the pedestrian arrives at ~6.2 s
+
+
+@pytest.fixture(scope="module")
+def wall_labels(make_scene):
+    from ttclab.data import open_sequence
+
+    seq = open_sequence(make_scene("wall-approach", **WALL))
+    df = gt.main(gt.LabelConfig(), seq, progress=False)
+    yield seq, df
+    seq.close()
+
+
+def test_wall_approach_matches_analytic_truth(wall_labels):
+    seq, df = wall_labels
+    truth_s = np.asarray(seq.truth.min_ttc_static_s)
+    assert len(df) == len(seq) == len(truth_s)
+    assert df["has_gt"].all()
+    speed = np.linalg.norm(np.asarray(seq.truth.camera_velocity_w), axis=1)
+    # frames where the wall is within 20 m and CPA <= 3 m (the truth's own filters give a finite TTC) and
+    # the robot moves: within ~0.1 s of starting and stopping (speed < 0.2 m/s) the TTC d/v is
+    # ill-conditioned w.r.t. the velocity, which the labels can only take from the 10 Hz poses, while the
+    # generator knows it analytically (there: 400 s vs 221 s, 10 s vs 7.4 s; far from the 1 s alarm)
+    rated = np.isfinite(truth_s) & (speed >= 0.2)
+    assert rated.sum() > 150
+    np.testing.assert_allclose(df["min_ttc_s"][rated], truth_s[rated], rtol=0.05)
+    # positive / negative agreement away from the boundary
+    far = np.abs(truth_s - 1.0) > 0.1
+    agree = (df["positive"].to_numpy() == (truth_s < 1.0))[far]
+    assert agree.mean() >= 0.99
+    assert 5 <= df["positive"].sum() <= 30  # the approach does cross 1 s, for a few tenths of a second
+    # head-on: the minimum-TTC point of a wall straight ahead lies (nearly) on the optical axis' x–z line,
+    # the primitive points away from it in the ground plane
+    pos = df[df["positive"]]
+    m = pos[["primitive_x", "primitive_z"]].to_numpy()
+    np.testing.assert_allclose(np.linalg.norm(m, axis=1), 1.0, atol=1e-9)
+    cpa = pos[["cpa_x", "cpa_z"]].to_numpy()
+    assert (np.einsum("ij,ij->i", m, cpa) <= 0).all()
+    # standing in front of the wall at the end: no approach
+    assert np.isinf(df["min_ttc_s"].iloc[-10:]).all()
+
+
+def test_wall_approach_ground_rule_and_fitted_plane(wall_labels):
+    seq, df = wall_labels
+    no_rule = gt.main(gt.LabelConfig(ground=NO_GROUND), seq, frames=range(40, 180, 20), progress=False)
+    ruled = df.iloc[40:180:20].reset_index(drop=True)
+    # without the rule the ground ahead "collides" first, its CPA well below the camera (0.7 m up)
+    assert (no_rule["min_ttc_s"] < ruled["min_ttc_s"] - 0.5).all()
+    assert (no_rule["cpa_y"] > 0.3).all()
+    # the RANSAC fit on the lower image agrees with the scene's analytic plane
+    fit = gt.LabelConfig(ground=GroundConfig(source="fit"))
+    scene = gt.LabelConfig(ground=GroundConfig(source="scene"))
+    for i in (50, 120):
+        p_fit = gt.frame_points(fit, seq, i).plane
+        p_scene = gt.frame_points(scene, seq, i).plane
+        assert p_fit is not None
+        assert np.degrees(np.arccos(np.clip(p_fit[0] @ p_scene[0], -1, 1))) < 1.0
+        assert p_fit[1] == pytest.approx(p_scene[1], abs=0.02)
+    fitted = gt.main(fit, seq, frames=range(60, 220, 20), progress=False)
+    np.testing.assert_allclose(fitted["min_ttc_s"], df["min_ttc_s"].iloc[60:220:20], rtol=0.02)
+
+
+def test_stand_still_static_world_is_blind_to_the_pedestrian(make_scene):
+    from ttclab.data import open_sequence
+
+    with open_sequence(make_scene("stand-still", **STAND)) as seq:
+        static = gt.main(gt.LabelConfig(), seq, progress=False)
+        true = gt.main(gt.LabelConfig(velocity="true-motion", point_stride=2), seq, progress=False)
+        truth_true = np.asarray(seq.truth.min_ttc_true_s)
+        truth_static = np.asarray(seq.truth.min_ttc_static_s)
+    # the documented limitation: the robot stands, so static-world labels see no approach at all ...
+    assert static["has_gt"].all()
+    assert not static["positive"].any()
+    assert np.isinf(static["min_ttc_s"]).all()
+    assert not (truth_static < 1.0).any()
+    # ... while the pedestrian walking at the robot makes true-motion labels positive
+    assert true["positive"].sum() >= 3
+    far = np.abs(truth_true - 1.0) > 0.1
+    assert ((true["positive"].to_numpy() == (truth_true < 1.0))[far]).mean() >= 0.99
+    fin = np.isfinite(truth_true)
+    np.testing.assert_allclose(true["min_ttc_s"][fin], truth_true[fin], rtol=0.05)
+    # the pedestrian comes head-on: its CPA is (nearly) straight ahead
+    assert (np.abs(true.loc[true["positive"], "cpa_x"]) < 0.5).all()
+
+
+def test_cli_labels_writes_the_same_table(make_scene, tmp_path, capsys):
+    from ttclab.__main__ import main as cli
+    from ttclab.data import open_sequence
+
+    scene = make_scene("stand-still", **STAND)
+    out = tmp_path / "labels.csv"
+    args = ["labels", str(scene), "--out", str(out), "--velocity", "true-motion", "--stride", "2", "--quiet"]
+    assert cli(args) == 0
+    assert "positive" in capsys.readouterr().err
+    got = pd.read_csv(out)
+    assert list(got.columns) == gt.COLUMNS
+    with open_sequence(scene) as seq:
+        want = gt.main(gt.LabelConfig(velocity="true-motion", point_stride=2), seq, progress=False)
+    pd.testing.assert_frame_equal(got, want, check_dtype=False)
+    # --no-ground-rule and bad input
+    out2 = tmp_path / "noground.csv"
+    rc = cli(["labels", str(scene), "--out", str(out2), "--no-ground-rule", "--stride", "4", "--quiet"])
+    assert rc == 0
+    assert len(pd.read_csv(out2)) == len(want)
+    assert cli(["labels", str(tmp_path / "nowhere"), "--out", str(out2), "--quiet"]) == 2
+    assert "nowhere" in capsys.readouterr().err

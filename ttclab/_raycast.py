@@ -85,6 +85,11 @@ def make_camera(K: np.ndarray, dist: np.ndarray, width: int, height: int) -> Cam
     rays = np.concatenate([xy, np.ones((height, width, 1))], axis=2)
     col_x = np.stack([xy[..., 0].min(axis=0), xy[..., 0].max(axis=0)], axis=1)
     row_y = np.stack([xy[..., 1].min(axis=1), xy[..., 1].max(axis=1)], axis=1)
+    if np.any(np.diff(col_x, axis=0) < 0) or np.any(np.diff(row_y, axis=0) < 0):
+        raise ValueError(
+            f"distortion {np.asarray(dist).tolist()} is too strong for the ray caster: undistorted rays are "
+            "not monotonic across the image (expected mild radtan distortion)"
+        )
     K, dist = np.asarray(K, np.float64), np.asarray(dist, np.float64)
     return CameraModel(K, dist, width, height, rays, col_x, row_y)
 
@@ -233,77 +238,106 @@ def intersect(prim: Primitive, center_xy: np.ndarray, o_w: np.ndarray, d_w: np.n
 
 
 # ----------------------------------------------------------------------------------------------- noise
-_M1, _M2 = np.uint32(0x8DA6B343), np.uint32(0xD8163841)
-_A1, _A2 = np.uint32(0x2C1B3C6D), np.uint32(0x297A2D39)
+# Value noise = bicubic interpolation of random lattice values. The lattice values live in a fixed set of
+# periodic 256×256 tiles and are interpolated by cv2.remap (C++), ~10× faster than evaluating an integer
+# hash per pixel in numpy. A seed picks a tile and a random shift, so different octaves get different but
+# reproducible patterns (period 256 lattice cells: at 16 cycles/m that is 16 m, and octaves with different
+# seeds never repeat together). Surfaces of one material are textured in one batch: each surface's own
+# pattern comes from an integer per-surface shift of the v lattice coordinate.
+_TILE = 256
+_TILES = np.random.default_rng(0x7C1AB).random((16, _TILE, _TILE), dtype=np.float32)
+_ROW = 512  # remap maps are (rows, _ROW) images
+CYL_CELLS = 8  # lattice cells around a cylinder at the base octave (seamless: the noise is periodic in u)
 
 
-def _hash01(ix: np.ndarray, iy: np.ndarray, seed: int) -> np.ndarray:
-    """Deterministic hash of integer lattice points to [0, 1) (integer avalanche mixing, uint32)."""
-    hx = (ix & 0xFFFFFFFF).astype(np.uint32)
-    hy = (iy & 0xFFFFFFFF).astype(np.uint32)
-    h = (hx * _M1) ^ (hy * _M2) ^ np.uint32((seed * 0x9E3779B1) & 0xFFFFFFFF)
-    h ^= h >> np.uint32(15)
-    h *= _A1
-    h ^= h >> np.uint32(12)
-    h *= _A2
-    h ^= h >> np.uint32(15)
-    return h.astype(np.float64) * (1.0 / 4294967296.0)
+def _seed_params(seed: int) -> tuple[int, float, float]:
+    """Tile index and (u, v) lattice shift of a seed (splitmix64 of the seed, pure Python ints)."""
+    z = (int(seed) * 0x9E3779B97F4A7C15 + 0x632BE59BD9B4E019) & 0xFFFFFFFFFFFFFFFF
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & 0xFFFFFFFFFFFFFFFF
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & 0xFFFFFFFFFFFFFFFF
+    z ^= z >> 31
+    return z % 16, float((z >> 8) % _TILE), float((z >> 24) % _TILE)
+
+
+def surface_offset(seed: int) -> float:
+    """Integer lattice shift (cells) that gives one surface its own pattern within a material batch."""
+    return float(_seed_params(seed ^ 0x5A5A5A)[2])
+
+
+def _wrap(x: np.ndarray, period: float) -> np.ndarray:
+    return x - np.floor(x * (1.0 / period)) * period  # np.mod is several times slower
 
 
 def value_noise(u: np.ndarray, v: np.ndarray, seed: int, period_u: int | None = None) -> np.ndarray:
-    """Smooth lattice value noise in [0, 1] at (u, v) lattice units; optionally periodic in u."""
-    fu, fv = np.floor(u), np.floor(v)
-    iu, iv = fu.astype(np.int64), fv.astype(np.int64)
-    su, sv = u - fu, v - fv
-    su = su * su * (3.0 - 2.0 * su)
-    sv = sv * sv * (3.0 - 2.0 * sv)
-    iu1 = iu + 1
+    """Smooth value noise (about [0, 1]) at (u, v) in lattice units; optionally periodic in u.
+
+    At integer (u, v) it returns the lattice value itself (a uniform random number), which also serves as
+    a per-cell random value (e.g. one colour per brick).
+
+    Args:
+        u, v: (n,) coordinates in lattice cells.
+        seed: pattern seed.
+        period_u: make the noise periodic in u with this many cells (≤ 256; e.g. around a cylinder).
+    """
+    u = np.asarray(u, np.float64).ravel()
+    v = np.asarray(v, np.float64).ravel()
+    n = len(u)
+    if n == 0:
+        return np.zeros(0)
+    k, su, sv = _seed_params(seed)
+    tile = _TILES[k]
+    pu = _TILE
     if period_u:
-        iu, iu1 = iu % period_u, iu1 % period_u
-    n00, n10 = _hash01(iu, iv, seed), _hash01(iu1, iv, seed)
-    n01, n11 = _hash01(iu, iv + 1, seed), _hash01(iu1, iv + 1, seed)
-    a = n00 + su * (n10 - n00)
-    b = n01 + su * (n11 - n01)
-    return a + sv * (b - a)
+        pu = int(min(max(period_u, 1), _TILE))
+        tile = np.ascontiguousarray(tile[:, :pu])
+        su = 0.0  # keep the period aligned with the tile edge
+    rows = -(-n // _ROW)
+    mx = np.zeros(rows * _ROW, np.float32)
+    my = np.zeros(rows * _ROW, np.float32)
+    mx[:n] = _wrap(u + su, pu)
+    my[:n] = _wrap(v + sv, _TILE)
+    out = cv2.remap(tile, mx.reshape(rows, _ROW), my.reshape(rows, _ROW), cv2.INTER_CUBIC,
+                    borderMode=cv2.BORDER_WRAP)
+    return out.ravel()[:n].astype(np.float64)
 
 
 def fbm(
     u: np.ndarray,
     v: np.ndarray,
     seed: int,
-    freq: float,
     octaves: int,
+    freq_m: np.ndarray | float,
     footprint_m: np.ndarray,
     gain: float = 0.55,
-    period_m: float | None = None,
-    aspect: float = 1.0,
+    period_u: int | None = None,
 ) -> np.ndarray:
-    """Footprint-filtered fractal value noise in [0, 1] (mean 0.5) of surface coordinates in metres.
+    """Footprint-filtered fractal value noise in [0, 1] (mean 0.5).
 
     Args:
-        u, v: surface coordinates (m).
-        seed: texture seed.
-        freq: base frequency (cycles per metre along u); octave o has ``freq · 2^o``.
+        u, v: (n,) coordinates in lattice cells of the base octave; octave o samples (2^o u, 2^o v).
+        seed: texture seed (octave o uses ``seed * 131 + o``).
         octaves: number of octaves.
-        footprint_m: pixel footprint on the surface (m); octaves with ``f·footprint > 0.25`` fade to 0.5
-            and are gone at 0.5 (Nyquist).
+        freq_m: base-octave frequency on the surface (cells per metre, scalar or (n,)) for the filter.
+        footprint_m: (n,) pixel footprint on the surface (m). An octave fades to its mean 0.5 where
+            ``f·footprint`` goes from 0.25 to 0.5 (Nyquist), a cheap mip-map that prevents aliasing.
         gain: amplitude ratio between octaves.
-        period_m: make the noise periodic in u with this period (cylinder circumference: no seam).
-        aspect: v frequency = u frequency · aspect (< 1 stretches features along v, e.g. bark streaks).
+        period_u: base-octave period in u (cells; doubles with each octave), for seamless cylinders.
     """
-    total = np.zeros_like(u, dtype=np.float64)
+    total = np.zeros(len(u))
     norm = 0.0
     amp = 1.0
+    ffp = np.asarray(freq_m) * footprint_m
     for o in range(octaves):
-        f = freq * 2.0**o
-        period = None
-        if period_m is not None:
-            period = max(1, int(round(f * period_m)))
-            f = period / period_m
-        w = np.clip(2.0 - 4.0 * f * footprint_m, 0.0, 1.0)
-        if np.any(w > 0):
-            n = value_noise(u * f, v * (f * aspect), seed * 131 + o, period)
+        s = 2.0**o
+        w = np.clip(2.0 - 4.0 * s * ffp, 0.0, 1.0)
+        live = w > 0
+        if live.all():
+            n = value_noise(u * s, v * s, seed * 131 + o, period_u and period_u * int(s))
             total += amp * (w * n + (1.0 - w) * 0.5)
+        elif live.any():
+            n = value_noise(u[live] * s, v[live] * s, seed * 131 + o, period_u and period_u * int(s))
+            total += amp * 0.5
+            total[live] += amp * w[live] * (n - 0.5)
         else:
             total += amp * 0.5
         norm += amp
@@ -320,54 +354,70 @@ def _mix(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
     return a + (b - a) * t[..., None]
 
 
+def _fade(freq_m, fp: np.ndarray) -> np.ndarray:
+    """Weight of a feature of spatial frequency ``freq_m`` (1/m) at pixel footprint ``fp`` (m)."""
+    return np.clip(2.0 - 4.0 * np.asarray(freq_m) * fp, 0.0, 1.0)
+
+
 # ---------------------------------------------------------------------------------------- materials
 def ground_albedo(x: np.ndarray, y: np.ndarray, fp: np.ndarray, seed: int) -> np.ndarray:
-    """(n, 3) albedo of the forest floor at world (x, y): grass/dirt patches, detail, stones, leaves."""
-    patch = fbm(x, y, seed + 1, 0.12, 3, fp)
-    detail = fbm(x, y, seed + 2, 1.0, 5, fp)
+    """(n, 3) albedo of the forest floor at world (x, y) (m): grass/dirt patches, detail, litter, pebbles."""
+    patch = fbm(x * 0.12, y * 0.12, seed + 1, 3, 0.12, fp)
+    detail = fbm(x * 1.5, y * 1.5, seed + 2, 4, 1.5, fp)
     m = _smoothstep(0.42, 0.58, patch)
     dirt = np.array([0.46, 0.37, 0.26])
     grass = np.array([0.30, 0.40, 0.17])
-    col = _mix(np.broadcast_to(dirt, (len(x), 3)), np.broadcast_to(grass, (len(x), 3)), m)
-    col = col * (0.55 + 0.9 * (detail - 0.5) + 0.45)[:, None]
-    # stones: bright spots with sharp rims (corners for detectors), faded out below the pixel size
-    fade = np.clip(2.0 - 4.0 * 4.0 * fp, 0.0, 1.0)
-    s = value_noise(x * 4.0, y * 4.0, seed + 3)
-    stone = _smoothstep(0.80, 0.83, s) * fade
-    col = _mix(col, np.broadcast_to(np.array([0.72, 0.70, 0.64]), col.shape), stone)
-    lv = value_noise(x * 6.0 + 17.3, y * 6.0 - 5.1, seed + 4)
-    leaf = _smoothstep(0.16, 0.12, lv) * fade
-    col = _mix(col, np.broadcast_to(np.array([0.12, 0.09, 0.05]), col.shape), leaf)
-    return col
+    col = dirt + (grass - dirt) * m[:, None]
+    col = col * (1.0 + 1.1 * (detail - 0.5))[:, None]
+    # sharp-edged litter, leaves and pebbles at three scales (corners for detectors), faded below a pixel
+    lit = value_noise(x * 2.5, y * 2.5, seed + 5)
+    litter = _smoothstep(0.25, 0.23, lit) * _fade(2.5, fp)
+    col = _mix(col, np.broadcast_to(np.array([0.20, 0.15, 0.09]), col.shape), litter)
+    lv = value_noise(x * 6.0, y * 6.0, seed + 4)
+    leaf = _smoothstep(0.19, 0.17, lv) * _fade(6.0, fp)
+    col = _mix(col, np.broadcast_to(np.array([0.55, 0.42, 0.15]), col.shape), leaf)
+    s = value_noise(x * 12.0, y * 12.0, seed + 3)
+    stone = _smoothstep(0.80, 0.82, s) * _fade(12.0, fp)
+    return _mix(col, np.broadcast_to(np.array([0.78, 0.76, 0.70]), col.shape), stone)
 
 
 def bark_albedo(
-    u: np.ndarray, z: np.ndarray, fp: np.ndarray, seed: int, circ_m: float, dark: bool, tint: np.ndarray
+    a: np.ndarray, z: np.ndarray, fp: np.ndarray, circ_m: np.ndarray, off: np.ndarray, dark: np.ndarray,
+    tint: np.ndarray,
 ) -> np.ndarray:
-    """(n, 3) bark at arc length u (m) and height z (m): vertical streaks, cracks, knots.
+    """(n, 3) bark: vertical streaks, grain, cracks and knots.
 
-    ``dark`` is the paper's hard case: dark, low-contrast bark with few strong corners.
+    Args:
+        a: (n,) position around the trunk in [0, 1) (fraction of the circumference, body-fixed).
+        z: (n,) height (m).
+        fp: (n,) pixel footprint (m).
+        circ_m: (n,) trunk circumference (m).
+        off: (n,) per-trunk integer lattice shift (own pattern per tree).
+        dark: (n,) bool: dark, low-contrast bark (the paper's hard case).
+        tint: (n, 3) bark colour.
     """
-    streak = fbm(u, z, seed + 11, 3.0, 4, fp, period_m=circ_m, aspect=0.15)
-    grain = fbm(u, z, seed + 12, 4.0, 4, fp, period_m=circ_m)
-    fade = np.clip(2.0 - 4.0 * 10.0 * fp, 0.0, 1.0)
-    period = max(1, int(round(10.0 * circ_m)))
-    crack_n = value_noise(u * period / circ_m, z * 1.6, seed + 13, period)
-    crack = _smoothstep(0.22, 0.18, crack_n) * fade
-    knot_n = value_noise(u * (max(1, int(round(2.0 * circ_m))) / circ_m), z * 2.0, seed + 14,
-                         max(1, int(round(2.0 * circ_m))))
-    knot = _smoothstep(0.86, 0.89, knot_n) * np.clip(2.0 - 4.0 * 2.0 * fp, 0.0, 1.0)
-    contrast = 0.18 if dark else 0.75
-    lum = 1.0 + contrast * ((streak - 0.5) * 1.6 + (grain - 0.5) * 0.8)
-    lum = lum * (1.0 - (0.25 if dark else 0.6) * crack) * (1.0 - (0.15 if dark else 0.45) * knot)
-    return tint[None, :] * lum[:, None]
+    c = CYL_CELLS
+    streak = fbm(a * c, z * 0.8 + off, 11, 4, c / circ_m, fp, period_u=c)
+    grain = fbm(a * 2 * c, z * 6.0 + off, 12, 3, 2 * c / circ_m, fp, period_u=2 * c)
+    crack_n = value_noise(a * 2 * c, z * 1.6 + off, 13, 2 * c)
+    crack = _smoothstep(0.25, 0.23, crack_n) * _fade(2 * c / circ_m, fp)
+    knot_n = value_noise(a * 4, z * 1.5 + off, 14, 4)
+    knot = _smoothstep(0.86, 0.89, knot_n) * _fade(4.0 / circ_m, fp)
+    lichen_n = value_noise(a * 4 * c, z * 14.0 + off, 15, 4 * c)
+    lichen = _smoothstep(0.80, 0.83, lichen_n) * _fade(4 * c / circ_m, fp)
+    contrast = np.where(dark, 0.18, 0.8)
+    lum = 1.0 + contrast * ((streak - 0.5) * 1.6 + (grain - 0.5) * 0.9)
+    lum = lum * (1.0 - np.where(dark, 0.25, 0.65) * crack) * (1.0 - np.where(dark, 0.15, 0.5) * knot)
+    out = tint * lum[:, None]
+    lichen_c = np.where(dark[:, None], tint * 1.6, np.array([0.70, 0.72, 0.58]))
+    return _mix(out, lichen_c, lichen * np.where(dark, 0.5, 1.0))
 
 
-def wall_albedo(u: np.ndarray, z: np.ndarray, fp: np.ndarray, seed: int) -> np.ndarray:
+def wall_albedo(u: np.ndarray, z: np.ndarray, fp: np.ndarray, off: np.ndarray) -> np.ndarray:
     """(n, 3) brick wall at face coordinates u (m, along the face) and z (m): bricks, mortar, dirt."""
     bh, bw, mortar = 0.25, 0.5, 0.025
     row = np.floor(z / bh)
-    uu = u + 0.5 * bw * (row % 2)
+    uu = u + 0.5 * bw * (row - 2.0 * np.floor(row / 2.0))
     col = np.floor(uu / bw)
     fu = uu - col * bw
     fz = z - row * bh
@@ -375,52 +425,59 @@ def wall_albedo(u: np.ndarray, z: np.ndarray, fp: np.ndarray, seed: int) -> np.n
     soft = np.maximum(fp, 1e-4)
     edge = np.minimum(np.minimum(fu, bw - fu), np.minimum(fz, bh - fz))
     m = 1.0 - _smoothstep(0.0, 1.0, (edge - mortar) / soft + 0.5)
-    brick_n = _hash01(col.astype(np.int64), row.astype(np.int64), seed + 21)
+    brick_n = np.clip(value_noise(col, row + off, 21), 0.0, 1.0)
     base = np.array([0.55, 0.25, 0.18])
-    brick = base[None, :] * (0.65 + 0.7 * brick_n)[:, None]
-    dirt = fbm(u, z, seed + 22, 1.5, 4, fp)
-    brick = brick * (0.8 + 0.4 * dirt)[:, None]
-    mort = np.broadcast_to(np.array([0.75, 0.73, 0.70]), brick.shape)
+    dirt = fbm(u * 1.5, z * 1.5 + off, 22, 4, 1.5, fp)
+    brick = base * ((0.65 + 0.7 * brick_n) * (0.8 + 0.4 * dirt))[:, None]
+    mort = np.array([0.75, 0.73, 0.70])
     # fade the brick pattern to its mean colour when bricks shrink below a few pixels
     far = _smoothstep(0.05, 0.15, fp)
-    mean = base * 1.0 * 0.85 + np.array([0.75, 0.73, 0.70]) * 0.15
-    return _mix(_mix(brick, mort, m), np.broadcast_to(mean, brick.shape), far)
+    mean = base * 0.85 + mort * 0.15
+    return _mix(_mix(brick, np.broadcast_to(mort, brick.shape), m), np.broadcast_to(mean, brick.shape), far)
 
 
 def pedestrian_albedo(
-    u: np.ndarray, z: np.ndarray, fp: np.ndarray, seed: int, circ_m: float, shirt: np.ndarray
+    a: np.ndarray, z: np.ndarray, fp: np.ndarray, circ_m: np.ndarray, off: np.ndarray, shirt: np.ndarray
 ) -> np.ndarray:
-    """(n, 3) a person as a textured cylinder: trousers, striped shirt with a logo patch, head."""
-    n = len(u)
-    cloth = fbm(u, z, seed + 31, 6.0, 3, fp, period_m=circ_m)
-    trousers = np.array([0.16, 0.19, 0.32])[None, :] * (0.7 + 0.6 * cloth)[:, None]
-    stripes = _smoothstep(0.4, 0.6, np.abs(((z / 0.12) % 2.0) - 1.0))
-    stripes = 0.5 + (stripes - 0.5) * np.clip(2.0 - 4.0 * (1 / 0.24) * fp, 0.0, 1.0)
-    shirt_c = shirt[None, :] * (0.6 + 0.6 * stripes)[:, None] * (0.85 + 0.3 * cloth)[:, None]
-    a = (u % circ_m) / circ_m  # 0 at the body's front meridian
-    logo = ((np.abs(a - 0.0) < 0.08) | (np.abs(a - 1.0) < 0.08)) & (z > 1.15) & (z < 1.35)
-    shirt_c[logo] = np.array([0.92, 0.92, 0.85])
-    skin = np.array([0.78, 0.58, 0.46])[None, :] * (0.9 + 0.2 * cloth)[:, None]
-    hair = np.array([0.10, 0.07, 0.05])
+    """(n, 3) a person as a textured cylinder: trousers, striped shirt with a logo patch, head.
+
+    Args:
+        a: (n,) position around the body in [0, 1), 0 = the body's front meridian (body-fixed).
+        z: (n,) height (m); fp: footprint (m); circ_m: circumference (m); off: lattice shift.
+        shirt: (n, 3) shirt colour.
+    """
+    n = len(a)
+    c = 2 * CYL_CELLS
+    cloth = fbm(a * c, z * 8.0 + off, 31, 3, c / circ_m, fp, period_u=c)
     out = np.empty((n, 3))
     legs, torso = z < 0.85, (z >= 0.85) & (z < 1.5)
+    out[legs] = np.array([0.16, 0.19, 0.32]) * (0.7 + 0.6 * cloth[legs, None])
+    stripes = _smoothstep(0.4, 0.6, np.abs(_wrap(z / 0.12, 2.0) - 1.0))
+    stripes = 0.5 + (stripes - 0.5) * _fade(1 / 0.24, fp)
+    out[torso] = shirt[torso] * ((0.6 + 0.6 * stripes) * (0.85 + 0.3 * cloth))[torso, None]
+    logo = ((a < 0.08) | (a > 0.92)) & (z > 1.15) & (z < 1.35)
+    out[logo] = np.array([0.92, 0.92, 0.85])
     head = z >= 1.5
-    out[legs] = trousers[legs]
-    out[torso] = shirt_c[torso]
-    out[head] = skin[head]
+    out[head] = np.array([0.78, 0.58, 0.46]) * (0.9 + 0.2 * cloth[head, None])
     back = (a > 0.3) & (a < 0.7)
-    out[head & ((z > 1.68) | back)] = hair
+    out[head & ((z > 1.68) | back)] = np.array([0.10, 0.07, 0.05])
     return out
 
 
 def sky_colour(d_w: np.ndarray) -> np.ndarray:
-    """(..., 3) sky gradient from the horizon to the zenith by ray elevation."""
-    el = d_w[..., 2] / np.linalg.norm(d_w, axis=-1)
+    """(n, 3) sky gradient from the horizon to the zenith by ray elevation (rays (n, 3) in W)."""
+    el = d_w[..., 2] / np.sqrt(np.einsum("...i,...i->...", d_w, d_w))
     t = np.clip(el / 0.6, 0.0, 1.0) ** 0.7
     return SKY_HORIZON_RGB + (SKY_ZENITH_RGB - SKY_HORIZON_RGB) * t[..., None]
 
 
 # ------------------------------------------------------------------------------------------- render
+def _rotate_rays(rays: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(H, W, 3) rays @ Rᵀ. Kept 3-D on purpose: numpy then multiplies row by row instead of handing one
+    (H·W, 3) GEMM to a multi-threaded BLAS, which is much slower on a loaded 2-core machine."""
+    return rays @ R.T
+
+
 def render(
     cam: CameraModel,
     R_wc: np.ndarray,
@@ -447,7 +504,7 @@ def render(
         A :class:`RenderResult`.
     """
     H, W = cam.height, cam.width
-    d_w = cam.rays @ R_wc.T
+    d_w = _rotate_rays(cam.rays, R_wc)
     depth = np.full((H, W), np.inf)
     obj = np.full((H, W), SKY, dtype=np.int16)
     dz = d_w[..., 2]
@@ -456,10 +513,8 @@ def render(
     g = (dz < -1e-12) & (tg > _NEAR_M)
     depth[g] = tg[g]
     obj[g] = GROUND
-    for k, p in enumerate(prims):
-        blk = _screen_block(cam, R_wc, c_w, p.corners_w(t_s))
-        if blk is None:
-            continue
+    for k, blk in _visible_blocks(cam, R_wc, c_w, t_s, prims):
+        p = prims[k]
         th = intersect(p, p.center_at(t_s), c_w, d_w[blk])
         dv, ov = depth[blk], obj[blk]
         closer = th < dv
@@ -467,66 +522,119 @@ def render(
             dv[closer] = th[closer]
             ov[closer] = k + 1
     points = None
-    if return_points or light is not None:
+    if return_points:
         points = c_w + depth[..., None] * d_w
         points[~np.isfinite(depth)] = np.nan
     image = None
     if light is not None:
-        image = _shade(cam, d_w, depth, obj, points, t_s, prims, light, world_seed)
-    return RenderResult(depth, obj, image, points if return_points else None)
+        image = _shade(cam, d_w, depth, obj, t_s, prims, light, world_seed, c_w)
+    return RenderResult(depth, obj, image, points)
 
 
-def _shade(cam, d_w, depth, obj, points, t_s, prims, light: Lighting, world_seed: int) -> np.ndarray:
+def _visible_blocks(cam: CameraModel, R_wc: np.ndarray, c_w: np.ndarray, t_s: float, prims: list[Primitive]):
+    """(index, (row slice, col slice)) of the primitives whose bounding box projects into the image.
+
+    Vectorised over all primitives: the 8 bounding-box corners go into the camera frame at once, and the
+    image rows / columns whose rays can reach the box's normalised-coordinate rectangle are found by binary
+    search in the (monotonic) per-column / per-row ray ranges.
+    """
+    if not prims:
+        return []
+    C = np.stack([p.corners_w(t_s) for p in prims])  # (O, 8, 3)
+    pc = (C - c_w) @ R_wc
+    z = pc[..., 2]
+    front = z > _NEAR_M
+    any_front, all_front = front.any(axis=1), front.all(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = pc[..., 0] / z
+        y = pc[..., 1] / z
+    out = []
+    full = (slice(0, cam.height), slice(0, cam.width))
+    xmin, xmax = x.min(axis=1), x.max(axis=1)
+    ymin, ymax = y.min(axis=1), y.max(axis=1)
+    c0 = np.searchsorted(cam.col_x[:, 1], xmin, side="left")
+    c1 = np.searchsorted(cam.col_x[:, 0], xmax, side="right")
+    r0 = np.searchsorted(cam.row_y[:, 1], ymin, side="left")
+    r1 = np.searchsorted(cam.row_y[:, 0], ymax, side="right")
+    for k in np.nonzero(any_front)[0]:
+        if not all_front[k]:  # straddles the image plane: test every pixel
+            out.append((int(k), full))
+        elif c1[k] > c0[k] and r1[k] > r0[k]:
+            out.append((int(k), (slice(int(r0[k]), int(r1[k])), slice(int(c0[k]), int(c1[k])))))
+    return out
+
+
+_MATERIALS = {"bark": 0, "bark_dark": 1, "pedestrian": 2, "wall": 3}
+
+
+def _shade(cam, d_w, depth, obj, t_s, prims, light: Lighting, world_seed: int, c_w) -> np.ndarray:
+    """Albedo × Lambert shading of every pixel, one batch per material; sky gradient elsewhere."""
     H, W = depth.shape
-    img = sky_colour(d_w).reshape(-1, 3)
     flat = obj.ravel()
-    order = np.argsort(flat, kind="stable")
-    ids, starts = np.unique(flat[order], return_index=True)
-    ends = np.append(starts[1:], len(flat))
-    P = points.reshape(-1, 3)
     D = d_w.reshape(-1, 3)
-    rng_m = depth.ravel() * np.linalg.norm(D, axis=1)  # range along the ray (m)
-    for oid, s, e in zip(ids, starts, ends):
-        if oid == SKY:
-            continue
-        idx = order[s:e]
-        p = P[idx]
-        dn = D[idx] / np.linalg.norm(D[idx], axis=1, keepdims=True)
-        if oid == GROUND:
-            normal = np.broadcast_to(np.array([0.0, 0.0, 1.0]), p.shape)
-            cos_i = np.abs(dn[:, 2])
-            fp = rng_m[idx] / cam.fx / np.maximum(cos_i, 0.08)
-            alb = ground_albedo(p[:, 0], p[:, 1], fp, world_seed)
-        else:
-            prim = prims[oid - 1]
-            c = prim.center_at(t_s)
-            if prim.kind == "cylinder":
-                rel = p[:, :2] - c
-                normal = np.column_stack([rel / prim.radius_m, np.zeros(len(p))])
-                ang = np.arctan2(rel[:, 1], rel[:, 0]) - prim.yaw_rad
-                circ = 2.0 * np.pi * prim.radius_m
-                u = (ang % (2.0 * np.pi)) * prim.radius_m
-                cos_i = np.abs(np.sum(normal * dn, axis=1))
-                fp = rng_m[idx] / cam.fx / np.maximum(cos_i, 0.15)
-                if prim.material == "pedestrian":
-                    alb = pedestrian_albedo(u, p[:, 2], fp, prim.tex_seed, circ, np.asarray(prim.colour))
-                else:
-                    alb = bark_albedo(u, p[:, 2], fp, prim.tex_seed, circ, prim.material == "bark_dark",
-                                      np.asarray(prim.colour))
-            else:
-                cy_, sy_ = np.cos(prim.yaw_rad), np.sin(prim.yaw_rad)
-                rel = p[:, :2] - c
-                lx = cy_ * rel[:, 0] + sy_ * rel[:, 1]
-                ly = -sy_ * rel[:, 0] + cy_ * rel[:, 1]
-                on_x = np.abs(np.abs(lx) - prim.radius_m) < np.abs(np.abs(ly) - prim.half_width_m)
-                nl = np.where(on_x[:, None], np.column_stack([np.sign(lx), np.zeros(len(p))]),
-                              np.column_stack([np.zeros(len(p)), np.sign(ly)]))
-                normal = np.column_stack([cy_ * nl[:, 0] - sy_ * nl[:, 1], sy_ * nl[:, 0] + cy_ * nl[:, 1],
-                                          np.zeros(len(p))])
-                u = np.where(on_x, ly * np.sign(lx), lx * -np.sign(ly)) + 100.0 * on_x
-                cos_i = np.abs(np.sum(normal * dn, axis=1))
-                fp = rng_m[idx] / cam.fx / np.maximum(cos_i, 0.15)
-                alb = wall_albedo(u, p[:, 2], fp, prim.tex_seed)
+    img = np.empty((H * W, 3))
+    sky = np.flatnonzero(flat == SKY)
+    img[sky] = sky_colour(D[sky])
+    dep = depth.ravel()
+    for sel, normal, alb in _surface_albedo(flat, D, dep, t_s, prims, world_seed, cam.fx, c_w):
         lam = np.clip(normal @ light.sun_w, 0.0, None)
-        img[idx] = alb * (light.ambient + (1.0 - light.ambient) * lam)[:, None]
+        img[sel] = alb * (light.ambient + (1.0 - light.ambient) * lam)[:, None]
     return np.clip(img, 0.0, 1.0).reshape(H, W, 3)
+
+
+def _surface_albedo(flat, D, dep, t_s, prims, world_seed, fx, c_w):
+    """Yield (pixel indices, normals (n,3), albedo (n,3)) for the ground and for each material batch."""
+    g = np.flatnonzero(flat == GROUND)
+    if len(g):
+        d = D[g]
+        p = c_w + dep[g, None] * d
+        rn = np.sqrt(np.einsum("ij,ij->i", d, d))
+        cos_i = np.abs(d[:, 2]) / rn
+        fp = dep[g] * rn / fx / np.sqrt(np.maximum(cos_i, 0.04))
+        yield g, np.broadcast_to(np.array([0.0, 0.0, 1.0]), (len(g), 3)), ground_albedo(
+            p[:, 0], p[:, 1], fp, world_seed)
+    sel = np.flatnonzero(flat >= 1)
+    if not len(sel) or not prims:
+        return
+    k = flat[sel].astype(np.int64) - 1
+    # per-primitive parameters at this time
+    cen = np.array([p.center_at(t_s) for p in prims])
+    rad = np.array([p.radius_m for p in prims])
+    yaw = np.array([p.yaw_rad for p in prims])
+    hw = np.array([p.half_width_m for p in prims])
+    mat = np.array([_MATERIALS[p.material] for p in prims])
+    off = np.array([surface_offset(p.tex_seed) for p in prims])
+    col = np.array([p.colour for p in prims], np.float64)
+    m = mat[k]
+    d = D[sel]
+    P = c_w + dep[sel, None] * d
+    rn = np.sqrt(np.einsum("ij,ij->i", d, d))
+    rel = P[:, :2] - cen[k]
+    for group in ((0, 1), (2,), (3,)):
+        gi = np.flatnonzero(np.isin(m, group))
+        if not len(gi):
+            continue
+        kk, rr, pz = k[gi], rel[gi], P[gi, 2]
+        if group[0] != 3:  # cylinders
+            normal = np.column_stack([rr / rad[kk, None], np.zeros(len(gi))])
+            ang = np.arctan2(rr[:, 1], rr[:, 0]) - yaw[kk]
+            a = _wrap(ang * (0.5 / np.pi), 1.0)
+            circ = 2.0 * np.pi * rad[kk]
+        else:  # boxes: which face was hit, and the coordinate along it
+            cy_, sy_ = np.cos(yaw[kk]), np.sin(yaw[kk])
+            lx = cy_ * rr[:, 0] + sy_ * rr[:, 1]
+            ly = -sy_ * rr[:, 0] + cy_ * rr[:, 1]
+            on_x = np.abs(np.abs(lx) - rad[kk]) < np.abs(np.abs(ly) - hw[kk])
+            nlx = np.where(on_x, np.sign(lx), 0.0)
+            nly = np.where(on_x, 0.0, np.sign(ly))
+            normal = np.column_stack([cy_ * nlx - sy_ * nly, sy_ * nlx + cy_ * nly, np.zeros(len(gi))])
+            u = np.where(on_x, ly * np.sign(lx), -lx * np.sign(ly)) + 50.0 * on_x
+        cos_i = np.abs(np.einsum("ij,ij->i", normal, d[gi])) / rn[gi]
+        fp = dep[sel[gi]] * rn[gi] / fx / np.sqrt(np.maximum(cos_i, 0.04))
+        if group == (0, 1):
+            alb = bark_albedo(a, pz, fp, circ, off[kk], m[gi] == 1, col[kk])
+        elif group == (2,):
+            alb = pedestrian_albedo(a, pz, fp, circ, off[kk], col[kk])
+        else:
+            alb = wall_albedo(u, pz, fp, off[kk])
+        yield sel[gi], normal, alb

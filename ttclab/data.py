@@ -24,6 +24,7 @@ import json
 import math
 import operator
 import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -36,7 +37,7 @@ import numpy as np
 import pandas as pd
 from scipy.spatial.transform import Rotation, Slerp
 
-from ttclab.geometry import transform_points
+from ttclab.geometry import transform_points, undistort_normalised
 
 __all__ = [
     "READERS",
@@ -104,7 +105,6 @@ TUM_INTRINSICS: dict[str, tuple[tuple[float, float, float, float], tuple[float, 
 }
 
 _SUPPORTED_DISTORTION = ("radtan", "plumb_bob", "none", "")
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-12)
 
 
 @dataclass(frozen=True, eq=False)
@@ -298,6 +298,15 @@ def _open_h5(path: Path) -> h5py.File:
         raise DataError(f"{path}: cannot open as HDF5 (truncated or corrupt file?): {e}") from e
 
 
+def _is_rigid(T: np.ndarray, tol: float = 1e-4) -> np.ndarray:
+    """Whether (..., 4, 4) transforms are rigid: orthonormal rotation with det +1, last row (0, 0, 0, 1)."""
+    T = np.asarray(T, dtype=np.float64)
+    R = T[..., :3, :3]
+    eye_err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2))
+    bottom_err = np.abs(T[..., 3, :] - [0.0, 0.0, 0.0, 1.0]).max(axis=-1)
+    return (eye_err < tol) & (bottom_err < tol) & (np.linalg.det(R) > 0)
+
+
 def _dataset(
     f: h5py.File, key: str, *, ndim: int | None = None, shape: tuple | None = None, kind: str | None = None
 ) -> h5py.Dataset:
@@ -367,9 +376,17 @@ def _read_calib(f: h5py.File, group: str) -> CameraCalib:
     dist = _read(dist_ds).astype(np.float64)
     res = _read(_dataset(f, f"{group}/resolution", shape=(2,), kind="iuf"))
     T = _read(_dataset(f, f"{group}/T_to_prophesee_left", shape=(4, 4), kind="f")).astype(np.float64)
+    if not _is_rigid(T):
+        raise DataError(
+            f"{where}/T_to_prophesee_left: expected a rigid 4x4 transform (orthonormal rotation, "
+            f"last row 0 0 0 1), got {T.tolist()}"
+        )
     model = _read_string(f[group], "distortion_model", "radtan")
     if model.lower() not in _SUPPORTED_DISTORTION:
         raise DataError(f"{where}/distortion_model: {model!r} is not supported (expected 'radtan')")
+    camera_model = _read_string(f[group], "camera_model", "pinhole")
+    if camera_model.lower() != "pinhole":
+        raise DataError(f"{where}/camera_model: {camera_model!r} is not supported (expected 'pinhole')")
     if not (np.all(np.isfinite(intr)) and intr[0] > 0 and intr[1] > 0):
         raise DataError(f"{where}/intrinsics: expected finite (fx, fy, cx, cy) with fx, fy > 0, got {intr}")
     return CameraCalib(
@@ -378,7 +395,7 @@ def _read_calib(f: h5py.File, group: str) -> CameraCalib:
         resolution=(int(res[0]), int(res[1])),
         T_to_prophesee_left=T,
         distortion_model=model,
-        camera_model=_read_string(f[group], "camera_model", "pinhole"),
+        camera_model=camera_model,
     )
 
 
@@ -677,14 +694,7 @@ class Sequence:
             W, H = calib.resolution
             v, u = np.mgrid[0:H:stride, 0:W:stride]
             uv = np.stack([u.ravel(), v.ravel()], axis=-1).astype(np.float64)
-            if np.any(calib.dist):
-                # OpenCV's default 5 fixed-point iterations leave up to 0.1 px at the corners of strongly
-                # distorted lenses (TUM fr1); 50 iterations converge to 1e-12 px
-                xy = cv2.undistortPoints(
-                    uv.reshape(-1, 1, 2), calib.K, calib.dist, None, None, None, _UNDISTORT_CRITERIA
-                ).reshape(-1, 2)
-            else:
-                xy = (uv - calib.K[:2, 2]) / np.diag(calib.K)[:2]
+            xy = undistort_normalised(uv, calib.K, calib.dist)
             rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
             self._ray_cache[stride] = (uv, rays)
         return self._ray_cache[stride]
@@ -811,6 +821,13 @@ class M3EDSequence(Sequence):
                 f"{files['data']}: file not found (expected an M3ED sequence {prefix.name}_data.h5)"
             )
         self._h = _Handles(present)
+        try:
+            self._load(files, present, require_ground_truth)
+        except BaseException:
+            self.close()  # do not leak open handles of a sequence that failed to open
+            raise
+
+    def _load(self, files: dict[str, Path], present: dict[str, Path], require_ground_truth: bool) -> None:
         f = self._h["data"]
         if "/ovc/rgb" not in f:
             gt = [k for k in ("depth_gt", "pose_gt") if k in present]
@@ -852,7 +869,10 @@ class M3EDSequence(Sequence):
 
         # ground truth: world := C0, world_T_pl(t) = inv(Cn_T_C0), world_T_rgb = world_T_pl @ T_rgb_to_pl
         self._T_rgb_to_pl = self.rgb_calib.T_to_prophesee_left
+        # depth_gt carries the same /Cn_T_C0 + /ts as pose_gt: use it when pose_gt is absent
         pose_src = "pose_gt" if "pose_gt" in present else None
+        if pose_src is None and "depth_gt" in present and "/Cn_T_C0" in self._h["depth_gt"]:
+            pose_src = "depth_gt"
         if pose_src is None and require_ground_truth:
             raise DataError(
                 f"{files['pose_gt']}: file not found (ground-truth poses are required; "
@@ -887,9 +907,13 @@ class M3EDSequence(Sequence):
     def _read_poses(self, g: h5py.File) -> PoseTrack:
         Cn_T_C0 = _read(_dataset(g, "/Cn_T_C0", shape=(None, 4, 4), kind="f")).astype(np.float64)
         ts = _read(_dataset(g, "/ts", shape=(len(Cn_T_C0),), kind="iuf"))
-        bottom = Cn_T_C0[:, 3, :]
-        if not np.allclose(bottom, [0.0, 0.0, 0.0, 1.0], atol=1e-6):
-            raise DataError(f"{g.filename}:/Cn_T_C0: expected rigid 4x4 transforms (last row 0 0 0 1)")
+        rigid = _is_rigid(Cn_T_C0)
+        if not rigid.all():
+            k = int(np.argmin(rigid))
+            raise DataError(
+                f"{g.filename}:/Cn_T_C0: expected rigid 4x4 transforms (orthonormal rotation, last row "
+                f"0 0 0 1), entry {k} is not: {Cn_T_C0[k].tolist()}"
+            )
         _check_increasing(np.asarray(ts, dtype=np.float64), f"{g.filename}:/ts")
         world_T_pl = np.linalg.inv(Cn_T_C0)
         track = PoseTrack(np.asarray(ts, dtype=np.float64), world_T_pl, f"{g.filename}:/Cn_T_C0")
@@ -917,7 +941,7 @@ class M3EDSequence(Sequence):
 
     def close(self) -> None:
         self._h.close()
-        if self.truth is not None:
+        if getattr(self, "truth", None) is not None:
             self.truth.close()
 
 
@@ -1243,7 +1267,7 @@ def cli_info(args: argparse.Namespace) -> int:
         with open_sequence(args.seq, require_ground_truth=not getattr(args, "no_gt", False)) as seq:
             info = describe(seq)
     except DataError as e:
-        print(f"error: {e}")
+        print(f"error: {e}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(info, indent=2))

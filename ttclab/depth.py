@@ -54,7 +54,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from ttclab.geometry import project_points, transform_points
+from ttclab.geometry import project_points
 
 __all__ = [
     "BACKENDS",
@@ -70,9 +70,12 @@ __all__ = [
     "StereoSGBMConfig",
     "UniDepthConfig",
     "depth_metrics",
+    "evaluate_backends",
     "fill_small_holes",
     "main",
     "make_depth_backend",
+    "plot_depth_metrics",
+    "plot_depth_trio",
     "precompute",
     "splat_depth",
 ]
@@ -110,8 +113,11 @@ class StereoSGBMConfig:
     """Options of the ``stereo-sgbm`` back-end (OpenCV ``StereoSGBM``; see its documentation).
 
     Attributes:
-        num_disparities: disparity search range in pixels (multiple of 16). 128 px at M3ED's f≈1030 px and
-            B≈0.12 m reaches down to ~1 m.
+        num_disparities: disparity search range in pixels (multiple of 16); ``None`` = the smallest
+            multiple of 16 reaching ``min_depth_m`` (f·B / min_depth_m): 176 px at M3ED's full resolution
+            (f ≈ 1030 px, B ≈ 0.12 m), 80 px at 640×400. Columns left of it have no disparity, so a
+            range larger than needed only costs coverage and time.
+        min_depth_m: nearest depth the automatic search range must reach.
         block_size: matched block size (odd).
         p1_factor / p2_factor: smoothness penalties P1 = p1_factor·block_size², P2 = p2_factor·block_size²
             (OpenCV's recommended 8 and 32 for one channel).
@@ -125,9 +131,14 @@ class StereoSGBMConfig:
         min_disparity_px: disparities below this are invalid (depth would exceed f·B/min_disparity_px).
         max_depth_m: depths beyond this are set invalid (stereo is unreliable far away, paper §I).
         rectify_alpha: ``stereoRectify`` free-scaling parameter (0 = only valid pixels).
+        min_texture_std: invalidate disparities where the grey-level std over the block (rectified left
+            image) is below this (0 = off). SGBM fills textureless sky and smooth ground from neighbouring
+            structure; on the synthetic forest a threshold of 4 lowers AbsRel from 0.13 to 0.09 but keeps
+            only a third of the pixels, hence off by default.
     """
 
-    num_disparities: int = 128
+    num_disparities: int | None = None
+    min_depth_m: float = 0.75
     block_size: int = 5
     p1_factor: int = 8
     p2_factor: int = 32
@@ -140,6 +151,7 @@ class StereoSGBMConfig:
     min_disparity_px: float = 1.0
     max_depth_m: float = 60.0
     rectify_alpha: float = 0.0
+    min_texture_std: float = 0.0
 
 
 @dataclass
@@ -164,9 +176,9 @@ class SimulatedMonocularConfig:
     (UniDepth: Piccinelli et al., "UniDepth: Universal Monocular Metric Depth Estimation", CVPR 2024;
     UniDepthV2: Piccinelli et al., "UniDepthV2: Universal Monocular Metric Depth Estimation Made Simpler",
     2025; e.g. KITTI/DDAD/nuScenes-type driving scenes). The defaults give a median scale bias of 4 %, a
-    per-frame scale jitter of 3 % (std), ≈ 5 % mean absolute correlated noise (0.8 · noise_rel) and edge
-    and far-range errors on top: AbsRel ≈ 0.08 on the synthetic forest scenes at level 1 (measured in
-    ``tests/test_depth.py``). level = 0 returns the ground truth unchanged.
+    per-frame scale jitter of 3 % (std), ≈ 6.4 % mean absolute correlated noise (0.8 · noise_rel) and edge
+    and far-range errors on top: at level 1, AbsRel ≈ 0.088 on the synthetic forest scene and ≈ 0.075 on
+    wall-approach (≤ 80 m; checked in ``tests/test_depth.py``). level = 0 returns the ground truth unchanged.
 
     Attributes:
         level: multiplier λ of every error term (ablations: 0, 0.5, 1, 2 …).
@@ -189,7 +201,7 @@ class SimulatedMonocularConfig:
     seed: int = 0
     scale_bias: float = 0.04
     scale_jitter: float = 0.03
-    noise_rel: float = 0.06
+    noise_rel: float = 0.08
     noise_corr_frac: float = 0.02
     edge_px: float = 3.0
     edge_mix: float = 1.0
@@ -348,6 +360,39 @@ def _finalise(depth_m: np.ndarray, conf: DepthConfig) -> np.ndarray:
     return d
 
 
+def _apply_T(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """T @ [p; 1] for (N, 3) points by columns (no BLAS call: it oversubscribes shared CPUs)."""
+    x, y, z = pts[:, 0], pts[:, 1], pts[:, 2]
+    return np.stack([T[r, 0] * x + T[r, 1] * y + T[r, 2] * z + T[r, 3] for r in range(3)], axis=1)
+
+
+def _project_radtan(points: np.ndarray, K: np.ndarray, dist: np.ndarray | None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """OpenCV's pinhole + radial-tangential projection (k1, k2, p1, p2[, k3]), vectorised in numpy.
+
+    Same model as ``cv2.projectPoints`` (OpenCV camera-calibration docs), several times faster on large
+    point clouds. Points with z ≤ 0 get NaN pixels. Returns (uv (N, 2), z (N,)).
+    """
+    if dist is not None and len(dist) not in (0, 4, 5):
+        return project_points(points, K, dist)  # rational / thin-prism models: OpenCV's own
+    z = points[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        front = z > 1e-9
+        x = np.where(front, points[:, 0] / z, np.nan)
+        y = np.where(front, points[:, 1] / z, np.nan)
+    if dist is not None and np.any(dist):
+        d = np.zeros(5)
+        d[: len(dist)] = np.asarray(dist, np.float64)
+        k1, k2, p1, p2, k3 = d
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        x, y = (x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+                y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y)
+    u = K[0, 0] * x + K[0, 1] * y + K[0, 2]
+    v = K[1, 1] * y + K[1, 2]
+    return np.stack([u, v], axis=1), z
+
+
 def splat_depth(
     points_cam: np.ndarray, K: np.ndarray, dist: np.ndarray | None, image_hw: tuple[int, int]
 ) -> np.ndarray:
@@ -366,7 +411,7 @@ def splat_depth(
     points_cam = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
     if len(points_cam) == 0:
         return out.reshape(h, w)
-    uv, z = project_points(points_cam, K, dist)
+    uv, z = _project_radtan(points_cam, K, dist)
     u = np.floor(uv[:, 0] + 0.5)  # nearest pixel centre (pixel (u, v) covers [u-0.5, u+0.5))
     v = np.floor(uv[:, 1] + 0.5)
     ok = np.isfinite(u) & np.isfinite(v) & (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
@@ -491,7 +536,7 @@ class StereoSGBMDepth(DepthBackend):
         sc = self.conf.stereo
         if sc.mode not in self._MODES:
             raise DepthError(f"StereoSGBMConfig.mode must be one of {sorted(self._MODES)}, got {sc.mode!r}")
-        if sc.num_disparities <= 0 or sc.num_disparities % 16:
+        if sc.num_disparities is not None and (sc.num_disparities <= 0 or sc.num_disparities % 16):
             raise DepthError(f"StereoSGBMConfig.num_disparities must be a positive multiple of 16, "
                              f"got {sc.num_disparities}")
         if sc.block_size < 1 or sc.block_size % 2 == 0:
@@ -499,14 +544,21 @@ class StereoSGBMDepth(DepthBackend):
         if sc.wls and not hasattr(cv2, "ximgproc"):
             raise DepthError("StereoSGBMConfig.wls=True needs cv2.ximgproc (opencv-contrib-python), which is "
                              "not installed; set wls=False")
-        self._matcher = cv2.StereoSGBM_create(
-            minDisparity=0, numDisparities=sc.num_disparities, blockSize=sc.block_size,
+        self._matchers: dict[int, Any] = {}
+        self._rect: dict[str, Any] = {}
+
+    def _matcher(self, num_disparities: int):
+        sc = self.conf.stereo
+        if num_disparities in self._matchers:
+            return self._matchers[num_disparities]
+        self._matchers[num_disparities] = m = cv2.StereoSGBM_create(
+            minDisparity=0, numDisparities=num_disparities, blockSize=sc.block_size,
             P1=sc.p1_factor * sc.block_size**2, P2=sc.p2_factor * sc.block_size**2,
             disp12MaxDiff=sc.disp12_max_diff, uniquenessRatio=sc.uniqueness_ratio,
             speckleWindowSize=sc.speckle_window_size, speckleRange=sc.speckle_range,
             mode=self._MODES[sc.mode],
         )
-        self._rect: dict[str, Any] = {}
+        return m
 
     def config_dict(self) -> dict:
         return {"name": self.name, **asdict(self.conf.stereo)}
@@ -537,7 +589,12 @@ class StereoSGBMDepth(DepthBackend):
                 for K, D, R, P in ((K1, D1, R1, P1), (K2, D2, R2, P2))]
         rgb_T_left = np.linalg.inv(np.asarray(seq.rgb_calib.T_to_prophesee_left)) @ np.asarray(
             lc.T_to_prophesee_left)
-        rect = {"maps": maps, "P1": P1, "R1": R1, "fb": fb, "size": size, "rgb_T_left": rgb_T_left}
+        nd = self.conf.stereo.num_disparities
+        if nd is None:
+            nd = int(np.ceil(fb / max(self.conf.stereo.min_depth_m, 1e-3) / 16.0)) * 16
+            nd = int(np.clip(nd, 16, max(16, (size[0] // 2) // 16 * 16)))
+        rect = {"maps": maps, "P1": P1, "R1": R1, "fb": fb, "size": size, "rgb_T_left": rgb_T_left,
+                "num_disparities": nd}
         self._rect[key] = rect
         return rect
 
@@ -550,8 +607,14 @@ class StereoSGBMDepth(DepthBackend):
         left, right = seq.stereo(i)
         left = cv2.remap(np.ascontiguousarray(left), *rect["maps"][0], cv2.INTER_LINEAR)
         right = cv2.remap(np.ascontiguousarray(right), *rect["maps"][1], cv2.INTER_LINEAR)
-        disp = self._matcher.compute(left, right).astype(np.float32) / 16.0  # fixed point, 4 fraction bits
+        matcher = self._matcher(rect["num_disparities"])
+        disp = matcher.compute(left, right).astype(np.float32) / 16.0  # fixed point, 4 fraction bits
         disp[disp < self.conf.stereo.min_disparity_px] = np.nan
+        if self.conf.stereo.min_texture_std > 0:
+            k = (self.conf.stereo.block_size,) * 2
+            g = left.astype(np.float32)
+            var = cv2.blur(g * g, k) - cv2.blur(g, k) ** 2
+            disp[np.sqrt(np.maximum(var, 0)) < self.conf.stereo.min_texture_std] = np.nan
         return disp, rect
 
     def _predict(self, seq, i: int) -> np.ndarray:
@@ -563,9 +626,10 @@ class StereoSGBMDepth(DepthBackend):
         P1 = rect["P1"]
         x = (u - P1[0, 2]) / P1[0, 0] * z
         y = (v - P1[1, 2]) / P1[1, 1] * z
-        pts_rect = np.stack([x, y, z], axis=1)
-        pts_left = pts_rect @ rect["R1"]  # R1 maps left → rectified: p_left = R1ᵀ p_rect
-        pts_rgb = transform_points(rect["rgb_T_left"], pts_left)
+        # R1 maps left → rectified, so p_left = R1ᵀ p_rect; then into the RGB camera
+        left_T_rect = np.eye(4)
+        left_T_rect[:3, :3] = rect["R1"].T
+        pts_rgb = _apply_T(rect["rgb_T_left"] @ left_T_rect, np.stack([x, y, z], axis=1))
         return splat_depth(pts_rgb, seq.K, seq.dist, _image_hw(seq))
 
 
@@ -773,7 +837,11 @@ class CachedDepth(DepthBackend):
         ts = int(seq.ts_us[i])
         if self.store.has(seq.name, self.key, ts):
             self.hits += 1
-            return self.store.read(seq.name, self.key, ts)
+            depth = self.store.read(seq.name, self.key, ts)
+            if depth.shape != _image_hw(seq):
+                raise DepthError(f"depth cache entry {self.store.path(seq.name, self.key, ts)} has shape "
+                                 f"{depth.shape}, but {seq.name} has (H, W) = {_image_hw(seq)}")
+            return depth
         self.misses += 1
         if self.inner is None:
             raise DepthError(f"depth cache miss: {self.store.path(seq.name, self.key, ts)} does not exist "
@@ -917,7 +985,8 @@ def depth_metrics(pred: np.ndarray, gt: np.ndarray, bins: Sequence[float] = (0, 
 
 def evaluate_backends(seq, backends: dict[str, DepthBackend], frames: Iterable[int],
                       reference: DepthBackend | None = None,
-                      bins: Sequence[float] = (0, 5, 10, 20, np.inf)) -> pd.DataFrame:
+                      bins: Sequence[float] = (0, 5, 10, 20, np.inf),
+                      max_depth_m: float | None = None) -> pd.DataFrame:
     """Pool :func:`depth_metrics` over frames for several back-ends against a reference.
 
     Args:
@@ -926,6 +995,7 @@ def evaluate_backends(seq, backends: dict[str, DepthBackend], frames: Iterable[i
         frames: frame indices.
         reference: ground truth back-end; default analytic truth on synthetic scenes, else ``sensor``.
         bins: range bins (metres).
+        max_depth_m: ignore ground truth beyond this (e.g. 80 m: the LiDAR / network range).
 
     Returns:
         Long DataFrame with columns backend, range, n, abs_rel, rmse_m, delta1, scale_bias, coverage.
@@ -937,7 +1007,7 @@ def evaluate_backends(seq, backends: dict[str, DepthBackend], frames: Iterable[i
     tables = []
     for name, be in backends.items():
         preds = np.stack([be.predict(seq, i) for i in frames])
-        t = depth_metrics(preds, gts, bins=bins).reset_index()
+        t = depth_metrics(preds, gts, bins=bins, max_depth_m=max_depth_m).reset_index()
         t.insert(0, "backend", name)
         tables.append(t)
     return pd.concat(tables, ignore_index=True)
@@ -954,6 +1024,85 @@ class _TruthDepth(DepthBackend):
         return np.asarray(seq.truth.rgb_depth_m(i), dtype=np.float32)
 
 
+
+
+def plot_depth_metrics(table: pd.DataFrame, path: str | os.PathLike | None = None, title: str = "",
+                       metrics: Sequence[str] = ("abs_rel", "rmse_m", "delta1", "scale_bias")):
+    """Bar plots of :func:`evaluate_backends` output: one panel per metric, range bins × back-ends.
+
+    Args:
+        table: long table with columns backend, range and the metric columns.
+        path: save the figure there (PNG) if given.
+        title: figure title.
+        metrics: metric columns to plot.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6))
+    axes = np.atleast_1d(axes)
+    order = list(dict.fromkeys(table["range"]))
+    for ax, m in zip(axes, metrics):
+        wide = table.pivot(index="range", columns="backend", values=m).reindex(order)
+        wide = wide[list(dict.fromkeys(table["backend"]))]
+        wide.plot.bar(ax=ax, rot=30, legend=ax is axes[0], width=0.8)
+        ax.set_title(m)
+        ax.set_xlabel("ground-truth range")
+        if m in ("delta1", "scale_bias"):
+            ax.axhline(1.0, color="k", lw=0.8, ls="--")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+    return fig
+
+
+def plot_depth_trio(rgb: np.ndarray, pred: np.ndarray, gt: np.ndarray, path: str | os.PathLike | None = None,
+                    pred_title: str = "predicted depth", gt_title: str = "ground-truth depth",
+                    max_depth_m: float | None = None):
+    """The paper's trio: RGB, predicted depth, ground-truth depth (white = no ground truth).
+
+    Args:
+        rgb: (H, W, 3) uint8 RGB; pred, gt: (H, W) depth in metres, NaN = invalid (drawn white).
+        path: save the figure there (PNG) if given.
+        pred_title, gt_title: panel titles.
+        max_depth_m: colour scale maximum (default: 98th percentile of the ground truth).
+
+    Returns:
+        The matplotlib Figure.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    if max_depth_m is not None:
+        vmax = float(max_depth_m)
+    else:
+        vmax = float(np.nanpercentile(gt, 98)) if np.isfinite(gt).any() else 10.0
+    cmap = plt.get_cmap("turbo").copy()
+    cmap.set_bad("white")
+    h, w = np.asarray(gt).shape[:2]
+    fig, axes = plt.subplots(1, 3, figsize=(13, 13 / 3 * h / w + 0.6), layout="constrained")
+    axes[0].imshow(rgb)
+    axes[0].set_title("RGB")
+    for ax, d, t in ((axes[1], pred, pred_title), (axes[2], gt, gt_title)):
+        im = ax.imshow(np.ma.masked_invalid(d), cmap=cmap, vmin=0, vmax=vmax)
+        ax.set_title(t)
+    for ax in axes:
+        ax.set_axis_off()
+    fig.colorbar(im, ax=axes.tolist(), label="z-depth (m)", shrink=0.8, pad=0.01)
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+    return fig
 
 
 def main(conf: DepthConfig, seq, backend: str, frames: Iterable[int] | None = None,

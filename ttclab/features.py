@@ -49,6 +49,10 @@ __all__ = [
     "match_coverage",
     "match_to_history",
     "refine_subpixel",
+    "SequenceStats",
+    "load_frames",
+    "low_contrast_mask",
+    "sequence_statistics",
     "track_lengths",
 ]
 
@@ -72,7 +76,8 @@ class FeatureConfig:
         subpixel_max_shift_px: a refinement that moves a keypoint farther than this is discarded (the
             original position is kept): cornerSubPix drifts on edges and flat patches.
         match_lags: which past frames the current frame is matched against (1 = n-1, 2 = n-2, ...).
-        torch_threads: ``torch.set_num_threads`` for the learned back-ends (None = leave as is).
+        torch_threads: ``torch.set_num_threads`` for the learned back-ends, set when one is made (a
+            process-wide setting; None = leave as is).
         device: "cpu", "cuda" or "auto" (CUDA when available).
         ratio: Lowe ratio-test threshold for the classical matchers (best / second-best distance).
         cross_check: also require mutual nearest neighbours for the classical matchers.
@@ -282,8 +287,7 @@ def _ratio_mutual_match(
 ) -> Matches:
     """Brute-force nearest neighbours with Lowe's ratio test and an optional mutual check.
 
-    Score = 1 - d1/d2 (the ratio margin: 0 at the ratio-test boundary of an ambiguous match, 1 for a
-    unique one).
+    Score = 1 - d1/d2 (the ratio margin, in (1 - ratio, 1]: larger = less ambiguous).
     """
     bf = cv2.BFMatcher(norm, crossCheck=False)
     if len(d1) < 2:
@@ -921,3 +925,170 @@ def match_coverage(
     hit = np.zeros((gh, gw), bool)
     hit[iy // cell_px, ix // cell_px] = True
     return float((hit & eligible).sum() / eligible.sum())
+
+
+def low_contrast_mask(
+    image_rgb: np.ndarray, dark_level: float = 50.0, min_std: float = 8.0, window_px: int = 15
+) -> np.ndarray:
+    """Pixels that are dark or low-contrast: gray < ``dark_level`` or local std < ``min_std``.
+
+    These are where classical detectors find few corners (shaded tree trunks, dark bark; the paper's
+    failure cases).
+
+    Args:
+        image_rgb: (H, W, 3) uint8.
+        dark_level: gray value (0–255) below which a pixel is dark.
+        min_std: local standard deviation (gray levels) below which a pixel is low-contrast.
+        window_px: side of the box window of the local standard deviation.
+
+    Returns:
+        (H, W) bool mask.
+    """
+    gray = cv2.cvtColor(_check_image(image_rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
+    k = (int(window_px), int(window_px))
+    mean = cv2.boxFilter(gray, -1, k, borderType=cv2.BORDER_REFLECT)
+    sq = cv2.boxFilter(gray * gray, -1, k, borderType=cv2.BORDER_REFLECT)
+    std = np.sqrt(np.maximum(sq - mean * mean, 0.0))
+    return (gray < dark_level) | (std < min_std)
+
+
+@dataclass
+class SequenceStats:
+    """Per-front-end statistics over a frame sequence (what notebook 03 compares).
+
+    Attributes:
+        name: front-end name.
+        features: per-frame ``Features``.
+        matches: ``matches[k]`` lag-1 ``Matches`` between frame k and k+1.
+        detect_ms: (N,) detection time per frame (ms).
+        match_ms: (N-1,) matching time per pair (ms).
+        coverage: (N-1,) share of grid cells of frame k holding a keypoint matched into frame k+1.
+        coverage_dark: (N-1,) the same restricted to dark / low-contrast cells (NaN when none).
+        coverage_objects: (N-1,) the same restricted to obstacle cells (object id ≥ 1; NaN without ids).
+        track_lengths: (T,) lengths (frames) of the lag-1 chained tracks.
+    """
+
+    name: str
+    features: list[Features]
+    matches: list[Matches]
+    detect_ms: np.ndarray
+    match_ms: np.ndarray
+    coverage: np.ndarray
+    coverage_dark: np.ndarray
+    coverage_objects: np.ndarray
+    track_lengths: np.ndarray
+
+    def summary(self, min_track_len: int = 5) -> dict[str, float | str]:
+        """One table row: medians over frames/pairs, track statistics."""
+        tl = self.track_lengths
+        long = tl[tl >= 2]
+
+        def med(a):
+            a = np.asarray(a, float)
+            return float(np.nanmedian(a)) if np.isfinite(a).any() else float("nan")
+
+        return {
+            "frontend": self.name,
+            "keypoints": med([len(f) for f in self.features]),
+            "matches": med([len(m) for m in self.matches]),
+            "coverage": med(self.coverage),
+            "coverage_dark": med(self.coverage_dark),
+            "coverage_objects": med(self.coverage_objects),
+            "mean_track_len": float(long.mean()) if len(long) else float("nan"),
+            f"tracks_ge_{min_track_len}": int((tl >= min_track_len).sum()),
+            "detect_ms": med(self.detect_ms),
+            "match_ms": med(self.match_ms),
+        }
+
+
+def sequence_statistics(
+    frontend: FrontEnd,
+    frames: Sequence[np.ndarray],
+    object_ids: Sequence[np.ndarray] | None = None,
+    cell_px: int = 32,
+    progress: bool = False,
+) -> SequenceStats:
+    """Run a front-end over consecutive frames: timings, lag-1 matches, coverage, track lengths.
+
+    Args:
+        frontend: the front-end.
+        frames: N ≥ 2 RGB frames (H, W, 3) uint8, consecutive.
+        object_ids: optional per-frame (H, W) object-id maps (synthetic truth: -1 sky, 0 ground, ≥ 1
+            objects) for obstacle coverage.
+        cell_px: coverage grid cell size (pixels).
+        progress: show a tqdm bar.
+
+    Returns:
+        ``SequenceStats``.
+    """
+    import time
+
+    from tqdm.auto import tqdm
+
+    if len(frames) < 2:
+        raise FeatureError(f"sequence_statistics needs at least 2 frames, got {len(frames)}")
+    if object_ids is not None and len(object_ids) != len(frames):
+        raise FeatureError(f"sequence_statistics: {len(object_ids)} object-id maps for {len(frames)} frames")
+    feats, det_ms = [], []
+    for im in tqdm(frames, desc=f"{frontend.name} detect", disable=not progress):
+        t = time.perf_counter()
+        feats.append(frontend.detect(im))
+        det_ms.append(1e3 * (time.perf_counter() - t))
+    matches, mat_ms, cov, cov_dark, cov_obj = [], [], [], [], []
+    for k in range(len(frames) - 1):
+        t = time.perf_counter()
+        m = frontend.match(feats[k], feats[k + 1])
+        mat_ms.append(1e3 * (time.perf_counter() - t))
+        matches.append(m)
+        kp = feats[k].keypoints[m.pairs[:, 0]]
+        size = feats[k].image_size
+        cov.append(match_coverage(kp, size, cell_px))
+        cov_dark.append(match_coverage(kp, size, cell_px, region=low_contrast_mask(frames[k])))
+        if object_ids is not None:
+            cov_obj.append(match_coverage(kp, size, cell_px, region=np.asarray(object_ids[k]) >= 1))
+        else:
+            cov_obj.append(float("nan"))
+    lengths = track_lengths([m.pairs for m in matches], [len(f) for f in feats])
+    return SequenceStats(
+        frontend.name,
+        feats,
+        matches,
+        np.array(det_ms),
+        np.array(mat_ms),
+        np.array(cov),
+        np.array(cov_dark),
+        np.array(cov_obj),
+        lengths,
+    )
+
+
+def load_frames(
+    seq, start: int = 0, n_frames: int = 20, scale: float = 1.0
+) -> tuple[list[np.ndarray], list[np.ndarray] | None]:
+    """Consecutive RGB frames of a ``ttclab.data.Sequence`` (and synthetic object ids), optionally resized.
+
+    Args:
+        seq: an open sequence (M3ED, synthetic or TUM).
+        start: first frame index.
+        n_frames: number of frames (clipped to the sequence end; at least 2 needed).
+        scale: image scale (e.g. 0.5 for M3ED's 1280×800 on CPU); object ids are resized nearest.
+
+    Returns:
+        frames (list of (H, W, 3) uint8) and object-id maps (list of (H, W) int16) or None when the
+        sequence has no synthetic truth.
+    """
+    stop = min(len(seq), int(start) + int(n_frames))
+    if stop - int(start) < 2:
+        raise FeatureError(f"load_frames: {seq.path} has {len(seq)} frames; need 2 from frame {start}")
+    frames = [seq.rgb(i) for i in range(int(start), stop)]
+    truth = getattr(seq, "truth", None)
+    ids = [truth.object_id(i) for i in range(int(start), stop)] if truth is not None else None
+    if scale != 1.0:
+        if not 0.05 <= scale <= 4.0:
+            raise FeatureError(f"load_frames: scale {scale} outside [0.05, 4]")
+        h, w = frames[0].shape[:2]
+        size = (max(16, round(w * scale)), max(16, round(h * scale)))
+        frames = [cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames]
+        if ids is not None:
+            ids = [cv2.resize(o.astype(np.int16), size, interpolation=cv2.INTER_NEAREST) for o in ids]
+    return frames, ids

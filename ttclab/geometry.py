@@ -32,6 +32,8 @@ __all__ = [
     "simulate_depth_noise_ttc",
     "time_to_collision",
     "transform_points",
+    "ttc_noise_first_order",
+    "undistort_normalised",
     "undistort_pixels",
 ]
 
@@ -67,7 +69,32 @@ def undistort_pixels(uv: np.ndarray, K: np.ndarray, dist: np.ndarray | None) -> 
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     if dist is None or not np.any(np.asarray(dist)) or len(uv) == 0:
         return uv.copy()
-    out = cv2.undistortPoints(uv.reshape(-1, 1, 2), K, np.asarray(dist, dtype=np.float64), P=K)
+    xy = undistort_normalised(uv, K, dist)
+    return xy * np.diag(K)[:2] + K[:2, 2]
+
+
+# OpenCV's default 5 fixed-point iterations leave up to 0.1 px at the corners of strongly distorted
+# lenses (TUM fr1); a tight criterion converges to ~1e-12 px
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
+
+
+def undistort_normalised(uv: np.ndarray, K: np.ndarray, dist: np.ndarray | None) -> np.ndarray:
+    """Undistorted normalised image coordinates (x_u, y_u) of distorted pixels, iterated to convergence.
+
+    Args:
+        uv: (N, 2) distorted pixel coordinates.
+        K: (3, 3) intrinsics.
+        dist: distortion coefficients (k1, k2, p1, p2[, k3]) or None.
+
+    Returns:
+        (N, 2) normalised coordinates; the ray of pixel i is (x_u, y_u, 1).
+    """
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    if dist is None or not np.any(np.asarray(dist)) or len(uv) == 0:
+        return (uv - K[:2, 2]) / np.diag(K)[:2]
+    out = cv2.undistortPoints(
+        uv.reshape(-1, 1, 2), K, np.asarray(dist, dtype=np.float64), None, None, None, _UNDISTORT_CRITERIA
+    )
     return out.reshape(-1, 2)
 
 
@@ -351,3 +378,21 @@ def simulate_depth_noise_ttc(
     r[..., 2] = z
     v = least_squares_velocity(t, r)
     return time_to_collision(r[:, -1], v)
+
+
+def ttc_noise_first_order(
+    depth_m: float, speed_mps: float, sigma_rel: float, window: int = 5, fps: float = 25.0
+) -> float:
+    """First-order relative standard deviation of TTC = Z / (−Ż) under relative depth noise.
+
+    The OLS slope over W samples Δt = 1/fps apart has σ_v = σ_Z √(12 / (W(W² − 1))) / Δt with
+    σ_Z = σ_rel · Z; then σ_TTC / TTC ≈ √(σ_rel² + (σ_v / v)²). The second term dominates: it grows
+    with depth and shrinks with W^1.5, which is why a minimum track length matters.
+
+    Returns:
+        relative standard deviation (unitless); meaningful while it is well below 1.
+    """
+    if window < 2:
+        return float("inf")
+    sigma_v = sigma_rel * depth_m * np.sqrt(12.0 / (window * (window**2 - 1))) * fps
+    return float(np.hypot(sigma_rel, sigma_v / speed_mps))

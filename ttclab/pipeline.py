@@ -77,7 +77,7 @@ log = logging.getLogger(__name__)
 FRAME_COLUMNS = [
     "frame", "ts_us", "min_ttc_s", "alarm", "primitive_x", "primitive_z", "chosen_track", "n_keypoints",
     "n_matches", "n_tracks_ba", "n_inliers", "n_ground", "n_ttc_valid", "certified", "lambda_min",
-    "duality_gap", "sba_rank", "reason",
+    "duality_gap", "sba_rank", "sba_fallback", "reason",
 ]
 STAGES = ["read", "depth", "detect", "match", "track", "ground", "sba", "ttc"]
 KEYPOINT_COLUMNS = ["frame", "ts_us", "track_id", "u", "v", "depth_m", "status", "ttc_s"]
@@ -100,15 +100,25 @@ class PipelineConfig:
         features: the front-end's FeatureConfig (``match_lags`` (1, 2) matches frame n−2 too).
         depth_conf: the DepthConfig (per-back-end sub-options).
         tracking: the track manager's rules (window, depth cap, jump, max lag).
-        sba: the scaled bundle adjustment's options.
-        decision: the TTC decision (lifting, use of the SBA, CPA / alarm thresholds).
+        sba: the scaled bundle adjustment's options (the pipeline solves every window with these; the
+            copy nested in ``decision.sba`` is only used by ``ttc_for_window`` when called without a result).
+        decision: the TTC decision (lifting, rotation compensation, use of the SBA, CPA / alarm thresholds).
         ground: traversable-ground rule for the predictions (plane fitted to the predicted depth of the
             lower image; ``enabled=False`` in the paper preset).
+        sba_fallback: when the SBA has no estimate (e.g. fewer than ``sba.min_tracks`` tracks close to an
+            obstacle that fills the view), decide on the raw lifted points (``use_sba=False``) instead
+            of reporting no estimate; frames.csv marks such frames (``sba_fallback``). Off in the paper
+            preset.
+        match_filter: drop matches whose image motion disagrees with their ``match_filter_k`` nearest
+            matches' median motion by more than max(``match_filter_px`` (pixels at 320 px image width,
+            scaled with the width), ``match_filter_rel`` × its length) — see :func:`filter_matches_motion`.
+            Off in the paper preset (the paper used SuperGlue's matches as they are).
         depth_sample: how a keypoint's depth is read from the depth map: ``"nearest"`` pixel or
             ``"median3"`` (median of the valid 3×3 neighbourhood: robust at object edges).
         ground_stride_px: pixel stride of the depth-map points fed to the ground-plane fit.
         cache_dir: folder for the depth cache (``ttclab.depth`` cache back-end) and the feature cache;
             None = no caching.
+        cache_features: also cache keypoints (off: only depth is cached, e.g. to time the front-end).
         chunk_frames: frames per checkpoint (resume granularity).
         write_keypoints: write ``keypoints.parquet``.
         progress: tqdm progress bar.
@@ -122,10 +132,16 @@ class PipelineConfig:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     sba: SBAConfig = field(default_factory=SBAConfig)
     decision: DecisionConfig = field(default_factory=DecisionConfig)
-    ground: GroundConfig = field(default_factory=GroundConfig)
+    ground: GroundConfig = field(default_factory=lambda: GroundConfig(enabled=True, source="fit"))
+    sba_fallback: bool = True
+    match_filter: bool = True
+    match_filter_k: int = 8
+    match_filter_px: float = 8.0
+    match_filter_rel: float = 0.5
     depth_sample: str = "nearest"
     ground_stride_px: int = 4
     cache_dir: str | None = None
+    cache_features: bool = True
     chunk_frames: int = 50
     write_keypoints: bool = True
     progress: bool = True
@@ -151,22 +167,27 @@ class PipelineConfig:
         ``window`` frames, no ground rule, the decision's paper preset (static-landmark lifting, its TTC
         definition). The paper's SuperPoint+SuperGlue front-end needs user-supplied weights, so both presets
         use the same front-end by default (``frontend="superpoint-superglue"`` when the weights are there).
-        ``default``: n−2 matching (bridges one-frame dropouts), the traversable-ground rule (plane fitted to
-        the predicted depth), the decision's default preset (per-observation lifting, rotation-compensated
-        relative motion).
+        ``default``: n−2 matching (bridges one-frame dropouts), the motion-smoothness match filter, the
+        traversable-ground rule (plane fitted to the predicted depth), an SBA scale prior (λ = 1: depth is
+        metric), the decision's default preset (per-observation lifting, rotation-compensated relative
+        motion, robust BA).
         """
-        if name == "default":
-            conf = cls(name="default", decision=_decision_preset("default"))
-        elif name == "paper":
-            conf = cls(
-                name="paper",
-                features=FeatureConfig(match_lags=(1,)),
-                tracking=TrackingConfig(max_lag=1),
-                decision=_decision_preset("paper"),
-                ground=GroundConfig(enabled=False),
-            )
-        else:
+        from ttclab import ttc
+
+        if name not in ("default", "paper"):
             raise ValueError(f"unknown PipelineConfig preset {name!r}; expected 'paper' or 'default'")
+        be = ttc.preset(name)
+        if name == "default":
+            # metric depth: a scale prior keeps the SBA from shrinking later frames to absorb bad
+            # correspondences (a fronto-parallel wall is otherwise nearly scale-degenerate)
+            sba = dataclasses.replace(be.sba, scale_prior_lambda=1.0)
+            conf = cls(name="default", features=FeatureConfig(match_lags=(1, 2)), tracking=be.tracking,
+                       sba=sba, decision=dataclasses.replace(be.decision, sba=sba),
+                       ground=GroundConfig(enabled=True, source="fit"), match_filter=True)
+        else:
+            conf = cls(name="paper", features=FeatureConfig(match_lags=(1,)), tracking=be.tracking,
+                       sba=be.sba, decision=be.decision, ground=GroundConfig(enabled=False), match_filter=False,
+                       sba_fallback=False)
         return conf.replace(**overrides) if overrides else conf
 
     # ---- (de)serialisation
@@ -222,19 +243,9 @@ class PipelineConfig:
     def digest(self) -> str:
         """Short hash of the result-determining fields (progress/chunking/caching excluded)."""
         d = self.to_dict()
-        for k in ("progress", "chunk_frames", "cache_dir", "write_keypoints"):
+        for k in ("progress", "chunk_frames", "cache_dir", "cache_features", "write_keypoints"):
             d.pop(k, None)
         return hashlib.sha1(json.dumps(d, sort_keys=True).encode()).hexdigest()[:12]
-
-
-def _decision_preset(name: str) -> DecisionConfig:
-    from ttclab import ttc
-
-    if hasattr(DecisionConfig, "preset"):
-        return DecisionConfig.preset(name)
-    if hasattr(ttc, "preset"):
-        return ttc.preset(name)
-    return DecisionConfig()
 
 
 def _plain(x):
@@ -334,8 +345,43 @@ def sample_depth(depth_m: np.ndarray, uv: np.ndarray, mode: str = "nearest") -> 
     return out
 
 
+def filter_matches_motion(kp_prev: np.ndarray, kp_cur: np.ndarray, pairs: np.ndarray, k: int = 8,
+                          tol_px: float = 8.0, tol_rel: float = 0.5) -> np.ndarray:
+    """Drop matches whose image motion disagrees with their neighbours' (motion smoothness).
+
+    A correct match moves like the matches around it (Bian et al., "GMS: Grid-based Motion Statistics
+    for Fast, Ultra-robust Feature Correspondence", CVPR 2017, use the same smoothness prior); a
+    descriptor mismatch on repetitive texture jumps far from it. Unlike an epipolar (fundamental-matrix)
+    check this keeps coherently moving obstacles (a pedestrian's matches agree with each other).
+
+    Args:
+        kp_prev: (N0, 2) keypoints of the earlier frame (pixels).
+        kp_cur: (N1, 2) keypoints of the current frame.
+        pairs: (M, 2) int matches (index in kp_prev, index in kp_cur).
+        k: neighbours (nearest matches in the current image) whose median motion is the reference.
+        tol_px: absolute tolerance on the motion difference (pixels).
+        tol_rel: relative tolerance (fraction of the reference motion's length): parallax grows with it.
+
+    Returns:
+        (M',) the kept pairs (M', 2); all pairs when there are too few matches to judge (< k + 1).
+    """
+    from scipy.spatial import cKDTree
+
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    if len(pairs) <= k:
+        return pairs
+    p0 = np.asarray(kp_prev, np.float64)[pairs[:, 0]]
+    p1 = np.asarray(kp_cur, np.float64)[pairs[:, 1]]
+    d = p1 - p0
+    _, nn = cKDTree(p1).query(p1, k=k + 1)  # first neighbour = the match itself
+    ref = np.median(d[nn[:, 1:]], axis=1)
+    err = np.linalg.norm(d - ref, axis=1)
+    keep = err <= np.maximum(tol_px, tol_rel * np.linalg.norm(ref, axis=1))
+    return pairs[keep]
+
+
 class FeatureCache:
-    """Per-frame keypoints on disk: ``<root>/features/<sequence>/<frontend>_<hash>/<ts_us>.npz``.
+    """Per-frame keypoints on disk: ``<root>/features/<sequence>_<id>/<frontend>_<hash>/<ts_us>.npz``.
 
     Each entry holds keypoints, descriptors, scores and the image size; written atomically
     (temp file + ``os.replace``) so an interrupted run never leaves a corrupt entry.
@@ -365,12 +411,22 @@ class FeatureCache:
         os.replace(tmp, path)
 
 
-def _depth_backend(conf: PipelineConfig):
+def sequence_identity(seq) -> str:
+    """A short id of the sequence's files (resolved path + file sizes and mtimes): two scenes that share a
+    name (e.g. regenerated synthetic scenes in different folders) never share cache entries."""
+    p = Path(str(seq.path)).resolve()
+    files = sorted(p.glob("*")) if p.is_dir() else sorted(p.parent.glob(p.name + "*")) if not p.is_file() \
+        else [p]
+    stats = [(f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in files if f.is_file()]
+    return hashlib.sha1(json.dumps([str(p), stats]).encode()).hexdigest()[:10]
+
+
+def _depth_backend(conf: PipelineConfig, seq):
     """The configured depth back-end, wrapped in the depth cache when ``cache_dir`` is set."""
     if conf.cache_dir is None or conf.depth == "cache":
         return make_depth_backend(conf.depth, conf.depth_conf)
-    cache = CacheConfig(path=str(Path(conf.cache_dir) / "depth"), inner=conf.depth,
-                        key=_depth_key(conf), write=True)
+    root = Path(conf.cache_dir) / "depth" / f"{seq.name}_{sequence_identity(seq)}"
+    cache = CacheConfig(path=str(root), inner=conf.depth, key=_depth_key(conf), write=True)
     return make_depth_backend("cache", dataclasses.replace(conf.depth_conf, cache=cache))
 
 
@@ -404,9 +460,11 @@ class _Runner:
         self.conf = conf
         self.seq = seq
         self.frontend = make_frontend(conf.frontend, conf.features)
-        self.depth = _depth_backend(conf)
-        self.fcache = (FeatureCache(conf.cache_dir, seq.name, conf.frontend, conf.features)
-                       if conf.cache_dir is not None else None)
+        self.depth = _depth_backend(conf, seq)
+        self.fcache = None
+        if conf.cache_dir is not None and conf.cache_features:
+            self.fcache = FeatureCache(conf.cache_dir, f"{seq.name}_{sequence_identity(seq)}", conf.frontend,
+                                       conf.features)
         self.K = np.asarray(seq.K, np.float64)
         self.dist = np.asarray(seq.dist, np.float64) if seq.dist is not None else None
         self.lags = tuple(int(x) for x in conf.features.match_lags)
@@ -442,6 +500,11 @@ class _Runner:
 
         t = time.perf_counter()
         matches = match_to_history(self.frontend, state.history, feats, self.lags)
+        if conf.match_filter:
+            tol = conf.match_filter_px * self.image_size[0] / 320.0
+            matches = {lag: filter_matches_motion(state.history[-lag].keypoints, feats.keypoints, pr,
+                                                  conf.match_filter_k, tol, conf.match_filter_rel)
+                       for lag, pr in matches.items()}
         ms["match"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()
@@ -464,18 +527,26 @@ class _Runner:
 
         sba_res = None
         t = time.perf_counter()
-        if getattr(conf.decision, "use_sba", True) and win.n_tracks:
+        if conf.decision.use_sba and win.n_tracks:
             sba_res = solve_window(win.points_cam, win.mask, conf.sba)
         ms["sba"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()
         dec = _decide(win, conf.decision, sba_res, ground_ids)
+        fallback = False
+        if (conf.sba_fallback and sba_res is not None and not sba_res.ok and win.n_tracks
+                and conf.decision.lifting == "per-observation"):
+            # too few tracks for the SBA: raw lifted points (no de-rotation) beat no estimate at all
+            raw = dataclasses.replace(conf.decision, use_sba=False)
+            dec = _decide(win, raw, None, ground_ids)
+            fallback = dec.has_estimate
         ms["ttc"] = (time.perf_counter() - t) * 1e3
 
         state.history.append(feats)
         del state.history[: max(0, len(state.history) - max(self.lags))]
         state.next_frame = i + 1
         rec, kp = _records(i, ts, feats, d_kp, tf, win, dec, sba_res, ground_ids, matches, conf)
+        rec["sba_fallback"] = int(fallback)
         rec.update({f"ms_{k}": v for k, v in ms.items()})
         rec["ms_total"] = (time.perf_counter() - t0) * 1e3
         return rec, kp
@@ -494,89 +565,48 @@ class _Runner:
 
 
 def _decide(win, dconf, sba_res, ground_ids: np.ndarray):
-    """ttc_for_window on the window without ground tracks (they still served the SBA).
-
-    The SBA result is per window track; when ground tracks are dropped, the per-track arrays of the
-    result are subset consistently.
-    """
-    if len(ground_ids) == 0:
-        return ttc_for_window(win, dconf, sba_res)
-    keep = ~np.isin(win.track_ids, ground_ids)
-    sub = dataclasses.replace(
-        win, track_ids=win.track_ids[keep], uv=win.uv[keep], depth_m=win.depth_m[keep],
-        points_cam=win.points_cam[keep], mask=win.mask[keep])
-    return ttc_for_window(sub, dconf, _subset_sba(sba_res, keep))
-
-
-def _subset_sba(res, keep: np.ndarray):
-    if res is None:
-        return None
-    M = len(keep)
-    changes = {}
-    for f in dataclasses.fields(res):
-        v = getattr(res, f.name)
-        if isinstance(v, np.ndarray) and v.ndim >= 1 and v.shape[0] == M and f.name in ("landmarks", "inliers",
-                                                                                        "inlier_mask"):
-            changes[f.name] = v[keep]
-    if "outliers" in {f.name for f in dataclasses.fields(res)}:
-        old = np.asarray(res.outliers, np.int64)
-        remap = np.cumsum(keep) - 1
-        changes["outliers"] = remap[old[keep[old]]] if len(old) else old
-    return dataclasses.replace(res, **changes)
+    """ttc_for_window with the ground tracks excluded from the decision (they still served the SBA)."""
+    exclude = np.isin(win.track_ids, ground_ids) if len(ground_ids) else None
+    return ttc_for_window(win, dconf, sba_res, exclude=exclude)
 
 
 def _records(i, ts, feats, d_kp, tf, win, dec, sba_res, ground_ids, matches, conf):
     """Per-frame record (dict) and per-keypoint records (DataFrame) of one processed frame."""
-    min_ttc = getattr(dec, "min_ttc_s", np.nan)
-    has_estimate = getattr(dec, "has_estimate", None)
-    if has_estimate is None:
-        has_estimate = bool(np.isfinite(min_ttc) or np.isinf(min_ttc))
-    if not has_estimate:
-        min_ttc = np.nan
-    alarm = bool(np.isfinite(min_ttc) and min_ttc < conf.decision.geometry.alarm_ttc_s) \
-        if hasattr(conf.decision, "geometry") else bool(getattr(dec, "alarm", False))
-    alarm = bool(getattr(dec, "alarm", alarm))
-    prim = np.asarray(getattr(dec, "primitive", (np.nan, np.nan)), np.float64).reshape(-1)
-    cert = getattr(sba_res, "certificate", None) if sba_res is not None else None
+    min_ttc = float(dec.min_ttc_s) if dec.has_estimate else np.nan
+    prim = np.asarray(dec.primitive, np.float64).reshape(2)
+    cert = sba_res.certificate if sba_res is not None else None
+    dst = np.asarray(dec.status, np.int64)
     rec = {
         "frame": i,
         "ts_us": ts,
-        "min_ttc_s": float(min_ttc),
-        "alarm": int(alarm),
-        "primitive_x": float(prim[0]) if len(prim) else np.nan,
-        "primitive_z": float(prim[1]) if len(prim) > 1 else np.nan,
-        "chosen_track": int(getattr(dec, "chosen_track", -1) if getattr(dec, "chosen_track", None) is not None
-                            else -1),
+        "min_ttc_s": min_ttc,
+        "alarm": int(bool(dec.alarm) and dec.has_estimate),
+        "primitive_x": float(prim[0]),
+        "primitive_z": float(prim[1]),
+        "chosen_track": int(dec.chosen_track_id),
         "n_keypoints": len(feats),
         "n_matches": int(sum(len(v) for v in matches.values())),
         "n_tracks_ba": int(win.n_tracks),
-        "n_inliers": int(np.sum(getattr(sba_res, "inliers", np.zeros(0)))) if sba_res is not None else 0,
+        "n_inliers": int(np.sum(sba_res.inliers)) if sba_res is not None and sba_res.ok else 0,
         "n_ground": len(ground_ids),
-        "n_ttc_valid": int(np.sum(np.asarray(getattr(dec, "status", []), np.int64) >= int(Status.TTC_VALID))
-                           - 0),
-        "certified": _cert(cert, "certified"),
-        "lambda_min": _cert(cert, "lambda_min"),
-        "duality_gap": _cert(cert, "duality_gap"),
-        "sba_rank": int(getattr(sba_res, "rank", 0) or 0) if sba_res is not None else 0,
-        "reason": str(getattr(dec, "reason", "") or ""),
+        "n_ttc_valid": int(np.sum((dst == Status.TTC_VALID) | (dst == Status.MIN_TTC))),
+        "certified": int(bool(cert.certified)) if cert is not None else 0,
+        "lambda_min": float(cert.lambda_min) if cert is not None else np.nan,
+        "duality_gap": float(cert.duality_gap) if cert is not None else np.nan,
+        "sba_rank": int(sba_res.rank) if sba_res is not None else 0,
+        "reason": str(dec.reason or ""),
     }
     # per-keypoint: the tracker's status, overridden by the decision's for tracks that reached it
     tids = np.asarray(tf.track_ids, np.int64)
     status = np.asarray(tf.status, np.int64).copy()
     ttc_kp = np.full(len(tids), np.nan)
-    dec_ids = np.asarray(getattr(dec, "track_ids", win.track_ids), np.int64)
-    dec_status = getattr(dec, "status", None)
-    dec_ttc = getattr(dec, "ttc_s", None)
-    if len(dec_ids) and dec_status is not None:
+    dec_ids = np.asarray(dec.track_ids, np.int64)
+    if len(dec_ids):
         order = np.argsort(dec_ids)
-        pos = np.searchsorted(dec_ids[order], tids)
-        pos = np.minimum(pos, len(dec_ids) - 1)
+        pos = np.minimum(np.searchsorted(dec_ids[order], tids), len(dec_ids) - 1)
         hit = dec_ids[order][pos] == tids
-        status[hit] = np.asarray(dec_status, np.int64)[order][pos[hit]]
-        if dec_ttc is not None:
-            ttc_kp[hit] = np.asarray(dec_ttc, np.float64)[order][pos[hit]]
-    if len(ground_ids):
-        status[np.isin(tids, ground_ids)] = int(Status.GROUND)
+        status[hit] = dst[order][pos[hit]]
+        ttc_kp[hit] = np.asarray(dec.ttc_s, np.float64)[order][pos[hit]]
     kp = pd.DataFrame({
         "frame": np.full(len(tids), i, np.int64),
         "ts_us": np.full(len(tids), ts, np.int64),
@@ -588,15 +618,6 @@ def _records(i, ts, feats, d_kp, tf, win, dec, sba_res, ground_ids, matches, con
         "ttc_s": ttc_kp.astype(np.float32),
     })
     return rec, kp
-
-
-def _cert(cert, name):
-    if cert is None:
-        return np.nan if name != "certified" else 0
-    v = cert.get(name) if isinstance(cert, dict) else getattr(cert, name, None)
-    if name == "certified":
-        return int(bool(v))
-    return float(v) if v is not None else np.nan
 
 
 # --------------------------------------------------------------------------------------------------------

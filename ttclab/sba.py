@@ -55,9 +55,11 @@ __all__ = [
     "SBAConfig",
     "SBAResult",
     "build_reduced_problem",
+    "compare_to_poses",
     "observation_weights",
     "solve_window",
     "solve_window_local",
+    "synthetic_window",
     "window_cost",
 ]
 
@@ -90,7 +92,7 @@ class SBAConfig:
     max_iterations: int = 100
     grad_tol: float = 1e-11
     robust_max_rounds: int = 3
-    outlier_threshold: float = 0.03
+    outlier_threshold: float = 0.01
     outlier_median_factor: float = 4.0
     max_drop_fraction: float = 0.25
     min_tracks: int = 6
@@ -242,12 +244,18 @@ def build_reduced_problem(q: np.ndarray, w: np.ndarray) -> _Reduced:
     Returns:
         the reduced problem (Q is 3N×3N, symmetric PSD).
     """
-    M, N, _ = q.shape
-    qh = np.concatenate([np.where(w[..., None] > 0, q, 0.0), np.ones((M, N, 1))], axis=-1)  # (M, N, 4)
-    wq = w[..., None] * qh
-    A = np.einsum("mna,mnb->nab", wq, qh)  # (N, 4, 4)
-    D = w.sum(axis=1)
-    G = wq.transpose(1, 2, 0).reshape(4 * N, M)  # rows (frame, coord)
+    qT = np.where(w[..., None] > 0, q, 0.0).transpose(1, 0, 2)
+    return _build_reduced(np.ascontiguousarray(qT), np.ascontiguousarray(w.T))
+
+
+def _build_reduced(qT: np.ndarray, wT: np.ndarray) -> _Reduced:
+    """``build_reduced_problem`` on frame-major arrays qT (N, M, 3) (0 where unobserved), wT (N, M)."""
+    N, M, _ = qT.shape
+    qh = np.concatenate([qT, np.ones((N, M, 1))], axis=-1)  # (N, M, 4)
+    wq = (wT[..., None] * qh).transpose(0, 2, 1)  # (N, 4, M)
+    A = wq @ qh  # (N, 4, 4): Σ_j w q̃ q̃ᵀ per frame
+    D = wT.sum(axis=0)
+    G = wq.reshape(4 * N, M)  # rows (frame, coord)
     Qt = -(G / D) @ G.T
     idx = np.arange(N)
     Qt.reshape(N, 4, N, 4)[idx, :, idx, :] += A
@@ -313,7 +321,7 @@ _SKEW = np.array(
 
 
 def _tangent_basis(Y: np.ndarray, N: int) -> np.ndarray:
-    """Orthonormal basis (D, d) of the tangent space at Y (on the manifold), vec in C order, D = 3N·r.
+    """Orthonormal basis (D, d) of the horizontal tangent space at Y (on the manifold), C order, D = 3N·r.
 
     Block k = s_k U_k (U_k orthonormal rows, U_⊥ the orthonormal complement rows): the tangent vectors
     are s_k Ω U_k (3, rotations), U_k (1, scale; not for block 0) and e_a u_⊥bᵀ (3(r − 3)), mutually
@@ -323,6 +331,14 @@ def _tangent_basis(Y: np.ndarray, N: int) -> np.ndarray:
     Yb = Y.reshape(N, 3, r)
     s = np.sqrt(np.sum(Yb * Yb, axis=(1, 2)) / 3.0)
     U = Yb / s[:, None, None]
+    if r == 3:
+        # the symmetry Y → Y O is fixed by holding block 0 where it is (any Y_0 ∈ O(3) is reachable):
+        # blocks 1.. keep their 3 rotation + 1 scale directions, an exact gauge-fixed chart
+        V = np.concatenate([_SKEW @ U[1:, None], U[1:, None] / np.sqrt(3.0)], axis=1)  # (N-1, 4, 3, 3)
+        E = np.zeros((N, 9, N - 1, 4))
+        k = np.arange(N - 1)
+        E[k + 1, :, k, :] = V.reshape(N - 1, 4, 9).transpose(0, 2, 1)
+        return E.reshape(9 * N, 4 * (N - 1))
     vecs = [np.einsum("iab,kbr->kiar", _SKEW, U), (U / np.sqrt(3.0))[:, None]]
     if r > 3:
         Vt = np.linalg.svd(U, full_matrices=True)[2]  # (N, r, r); rows 3.. span the complement
@@ -495,23 +511,21 @@ def _riemannian_tr(obj: _Objective, Y: np.ndarray, qscale: float, conf: SBAConfi
     return Y, it
 
 
-def _umeyama_init(q: np.ndarray, w: np.ndarray) -> np.ndarray:
+def _umeyama_init(qT: np.ndarray, wT: np.ndarray) -> np.ndarray:
     """Per-frame similarity to frame 0 on the tracks both see (Umeyama 1991), vectorised over frames.
 
+    Args: qT (N, M, 3) (0 where unobserved), wT (N, M) weights.
     Returns Y (3N, 3) with blocks (s_k R_k)ᵀ; frames with < 3 shared tracks start at identity.
     """
-    M, N, _ = q.shape
-    common = (w[:, :1] > 0) & (w > 0)  # (M, N)
-    wc = np.where(common, np.sqrt(w[:, :1] * w), 0.0)
-    sw = wc.sum(axis=0)
-    q0 = np.where(common[..., None], q[:, :1], 0.0)
-    qk = np.where(common[..., None], q, 0.0)
-    mu0 = np.einsum("mn,mnc->nc", wc, q0) / np.maximum(sw, 1e-300)[:, None]
-    muk = np.einsum("mn,mnc->nc", wc, qk) / np.maximum(sw, 1e-300)[:, None]
-    a = np.where(common[..., None], q0 - mu0[None], 0.0)
-    b = np.where(common[..., None], qk - muk[None], 0.0)
-    C = np.einsum("mn,mna,mnb->nab", wc, a, b)  # Σ w (q0 − μ0)(qk − μk)ᵀ
-    varb = np.einsum("mn,mnc->n", wc, b * b)
+    N = qT.shape[0]
+    wc = np.sqrt(wT[:1] * wT)  # (N, M), 0 unless both frame 0 and frame k see the track
+    sw = np.maximum(wc.sum(axis=1), 1e-300)
+    q0 = qT[0]  # (M, 3)
+    mu0 = (wc @ q0) / sw[:, None]  # (N, 3)
+    muk = (wc[:, None, :] @ qT)[:, 0] / sw[:, None]  # (N, 3)
+    # Σ w (q0 − μ0)(qk − μk)ᵀ = Σ w q0 qkᵀ − sw μ0 μkᵀ
+    C = (q0.T[None] * wc[:, None, :]) @ qT - sw[:, None, None] * mu0[:, :, None] * muk[:, None, :]
+    varb = np.einsum("nm,nm->n", wc, np.sum(qT * qT, axis=-1)) - sw * np.sum(muk * muk, axis=1)
     U, S, Vt = np.linalg.svd(C)
     d = np.sign(np.linalg.det(U @ Vt))
     d[d == 0] = 1.0
@@ -520,7 +534,7 @@ def _umeyama_init(q: np.ndarray, w: np.ndarray) -> np.ndarray:
     Rk = U @ (Dm[..., None] * Vt)
     sk = np.sum(S * Dm, axis=1) / np.maximum(varb, 1e-300)
     Bk = sk[:, None, None] * Rk
-    bad = (common.sum(axis=0) < 3) | ~np.isfinite(Bk).all(axis=(1, 2)) | (sk <= 0)
+    bad = ((wc > 0).sum(axis=1) < 3) | ~np.isfinite(Bk).all(axis=(1, 2)) | (sk <= 0)
     Bk[bad] = np.eye(3)
     Bk[0] = np.eye(3)
     return Bk.transpose(0, 2, 1).reshape(3 * N, 3)
@@ -548,36 +562,43 @@ def _round(Y: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
     return s, R
 
 
-def _recover_translations(red: _Reduced, q: np.ndarray, w: np.ndarray, s, R):
-    """t, p from the eliminated linear system given the blocks B_k = s_k R_k."""
+def _recover_translations(red: _Reduced, qT: np.ndarray, wT: np.ndarray, s, R):
+    """t (N, 3), landmarks p (M, 3) and residuals² (N, M) given the blocks B_k = s_k R_k."""
     N = red.N
     Y = (s[:, None, None] * R).transpose(0, 2, 1).reshape(3 * N, 3)
     t = np.zeros((N, 3))
     if N > 1:
         t[1:] = -red.Ltt_inv_Lty @ Y
-    x = s[None, :, None] * np.einsum("nab,mnb->mna", R, q) + t[None]
-    D = w.sum(axis=1)
+    p, res_sq = _landmarks(qT, wT, s, R, t)
+    return t, p, res_sq
+
+
+def _landmarks(qT: np.ndarray, wT: np.ndarray, s, R, t) -> tuple[np.ndarray, np.ndarray]:
+    """Optimal landmarks for given poses (weighted means of s_k R_k q + t_k) and squared residuals (N, M)."""
+    x = s[:, None, None] * (qT @ R.transpose(0, 2, 1)) + t[:, None, :]  # (N, M, 3) world points
+    D = wT.sum(axis=0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        p = np.einsum("mn,mnc->mc", w, np.where(w[..., None] > 0, x, 0.0)) / D[:, None]
-    return t, p, x
+        p = np.sum(wT[..., None] * x, axis=0) / D[:, None]
+    e = x - p[None]
+    return p, np.sum(e * e, axis=-1)
 
 
-def _degenerate_reason(q: np.ndarray, w: np.ndarray, conf: SBAConfig) -> str | None:
-    M, N, _ = q.shape
+def _degenerate_reason(qT: np.ndarray, wT: np.ndarray, conf: SBAConfig) -> str | None:
+    N, M, _ = qT.shape
     if N < 2:
         return f"window has {N} frame(s): nothing to align (need >= 2)"
     if M < conf.min_tracks:
         return f"{M} tracks observed in >= 2 frames, need >= {conf.min_tracks}"
-    per_frame = (w > 0).sum(axis=0)
+    seen = wT > 0
+    per_frame = seen.sum(axis=1)
     if np.any(per_frame == 0):
         return f"frame(s) {np.flatnonzero(per_frame == 0).tolist()} of the window have no observations"
     if np.any(per_frame < 3):
         return f"frame(s) {np.flatnonzero(per_frame < 3).tolist()} have < 3 observations"
     # collinear / coincident points in a frame leave its rotation undetermined
-    ww = (w > 0).astype(np.float64)
-    mu = np.einsum("mn,mnc->nc", ww, np.where(ww[..., None] > 0, q, 0.0)) / per_frame[:, None]
-    dq = np.where(ww[..., None] > 0, q - mu[None], 0.0)
-    C = np.einsum("mna,mnb->nab", dq, dq)
+    ww = seen.astype(np.float64)
+    mu = (ww[:, None, :] @ qT)[:, 0] / per_frame[:, None]  # (N, 3); qT is 0 where unseen
+    C = (qT.transpose(0, 2, 1) @ qT) - per_frame[:, None, None] * mu[:, :, None] * mu[:, None, :]
     sv = np.linalg.svd(C, compute_uv=False)
     if np.any(sv[:, 1] <= conf.degenerate_tol * np.maximum(sv[:, 0], 1e-300)):
         bad = np.flatnonzero(sv[:, 1] <= conf.degenerate_tol * np.maximum(sv[:, 0], 1e-300))
@@ -586,14 +607,14 @@ def _degenerate_reason(q: np.ndarray, w: np.ndarray, conf: SBAConfig) -> str | N
 
 
 def _solve_once(
-    q: np.ndarray, w: np.ndarray, conf: SBAConfig, Y0: np.ndarray | None
+    qT: np.ndarray, wT: np.ndarray, conf: SBAConfig, Y0: np.ndarray | None
 ) -> tuple[dict | None, str | None]:
-    """One certified solve on the given tracks (all assumed valid, each seen in ≥ 2 frames)."""
-    M, N, _ = q.shape
-    reason = _degenerate_reason(q, w, conf)
+    """One certified solve on the given tracks (frame-major, all valid, each seen in ≥ 2 frames)."""
+    N, M, _ = qT.shape
+    reason = _degenerate_reason(qT, wT, conf)
     if reason:
         return None, reason
-    red = build_reduced_problem(q, w)
+    red = _build_reduced(qT, wT)
     Ltt = red.Qt[np.ix_(4 * np.arange(1, N) + 3, 4 * np.arange(1, N) + 3)]
     ev = np.linalg.eigvalsh(Ltt)
     if ev[0] <= conf.degenerate_tol * ev[-1]:
@@ -602,7 +623,7 @@ def _solve_once(
     qeig = np.linalg.eigvalsh(Q)
     qscale = max(float(qeig[-1]), 1e-300)
     obj = _Objective(Q, N, conf.scale_prior_lambda)
-    Y = _retract(_umeyama_init(q, w) if Y0 is None else Y0, N)
+    Y = _retract(_umeyama_init(qT, wT) if Y0 is None else Y0, N)
     iters = 0
     r = 3
     while True:
@@ -639,12 +660,10 @@ def _solve_once(
         certified=bool(certified),
     )  # fmt: skip
     s, R = _round(Y, N)
-    t, p, x = _recover_translations(red, q, w, s, R)
-    e = x - p[:, None, :]
-    res_sq = np.sum(e * e, axis=-1)
-    cost = float(np.sum(w * res_sq)) + conf.scale_prior_lambda * float(np.sum((s[1:] ** 2 - 1.0) ** 2))
     Y3 = (s[:, None, None] * R).transpose(0, 2, 1).reshape(3 * N, 3)
-    return dict(s=s, R=R, t=t, p=p, cost=cost, cert=cert, rank=r, iters=iters, res_sq=res_sq, Y=Y3), None
+    t = np.zeros((N, 3))
+    t[1:] = -red.Ltt_inv_Lty @ Y3
+    return dict(s=s, R=R, t=t, cert=cert, rank=r, iters=iters, Y=Y3), None
 
 
 def solve_window(
@@ -677,55 +696,51 @@ def solve_window(
     if not np.all(np.isfinite(w_all)) or np.any(w_all < 0):
         return _no_estimate(W, M, "non-finite or negative observation weights (zero depth?)")
     usable = (w_all > 0).sum(axis=1) >= 2
+    qT = np.ascontiguousarray(np.where(mask[..., None], points_cam, 0.0).transpose(1, 0, 2))  # (W, M, 3)
+    wT = np.ascontiguousarray(w_all.T)
+    nobs = (wT > 0).sum(axis=0)
     inl = usable.copy()
-    q_all = np.where(mask[..., None], points_cam, 0.0)
-    sol, sol_idx, Y0, rounds, iters = None, None, None, 0, 0
-    last_drop = np.zeros(0, np.int64)
-    outliers: list[int] = []
+    sol, sol_inl, Y0, rounds, iters = None, None, None, 0, 0
     history = []
     while True:
         idx = np.flatnonzero(inl)
-        new, reason = _solve_once(q_all[idx], w_all[idx], conf, Y0)
+        new, reason = _solve_once(qT[:, idx], wT[:, idx], conf, Y0)
         if new is None:
             if sol is None:
                 return _no_estimate(W, M, reason)
-            # dropping made the window degenerate: keep the previous solution and its inliers
-            inl[last_drop] = True
-            outliers = outliers[: -len(last_drop)]
-            break
-        sol, sol_idx = new, idx
+            break  # dropping made the window degenerate: keep the previous solution and its inliers
+        # landmarks and residuals of every usable track under these poses (rejected tracks may come back)
+        p, res_sq = _landmarks(qT, wT, new["s"], new["R"], new["t"])
+        new["p"] = p
+        new["cost"] = float(np.sum(wT[:, idx] * res_sq[:, idx])) + conf.scale_prior_lambda * float(
+            np.sum((new["s"][1:] ** 2 - 1.0) ** 2)
+        )
+        sol, sol_inl = new, inl.copy()
         iters += new["iters"]
         history.append(
             dict(round=rounds, n_tracks=len(idx), cost=new["cost"], certified=new["cert"].certified)
         )
         if rounds >= conf.robust_max_rounds:
             break
-        wi = w_all[idx]
-        nobs = (wi > 0).sum(axis=1)
-        track_res = np.sqrt(np.sum(wi * new["res_sq"], axis=1) / np.maximum(nobs, 1))
-        thr = max(conf.outlier_threshold, conf.outlier_median_factor * float(np.median(track_res)))
-        bad = np.flatnonzero(track_res > thr)
-        if len(bad) == 0:
-            break
+        rms = np.sqrt(np.sum(wT * res_sq, axis=0) / np.maximum(nobs, 1))
+        thr = max(conf.outlier_threshold, conf.outlier_median_factor * float(np.median(rms[inl])))
+        new_inl = usable & (rms <= thr)
+        dropped = np.flatnonzero(inl & ~new_inl)
         max_drop = max(1, int(conf.max_drop_fraction * len(idx)))
-        bad = bad[np.argsort(-track_res[bad])][:max_drop]
-        last_drop = idx[bad]
-        outliers.extend(last_drop.tolist())
-        inl[last_drop] = False
+        if len(dropped) > max_drop:  # drop only the worst this round
+            new_inl[dropped[np.argsort(-rms[dropped])][max_drop:]] = True
+        if np.array_equal(new_inl, inl):
+            break
+        inl = new_inl
         Y0 = new["Y"]
         rounds += 1
     s, R, t = sol["s"], sol["R"], sol["t"]
-    # landmarks for every usable track from the final poses (outliers included, for inspection)
-    x = s[None, :, None] * np.einsum("nab,mnb->mna", R, q_all) + t[None]
-    D = w_all.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        p = np.einsum("mn,mnc->mc", w_all, x) / D[:, None]
-    p[D <= 0] = np.nan
-    final_inl = np.zeros(M, bool)
-    final_inl[sol_idx] = True
+    # landmarks for every track from the final poses (outliers included, for inspection)
+    p = sol["p"]
+    p[nobs == 0] = np.nan
     return SBAResult(
         s=s, R=R, t=t, landmarks=p, cost=sol["cost"], certificate=sol["cert"], rank=sol["rank"],
-        inliers=final_inl, outliers=np.array(sorted(outliers), dtype=np.int64), reason=None,
+        inliers=sol_inl, outliers=np.flatnonzero(usable & ~sol_inl), reason=None,
         iterations=iters, rounds=rounds, method="certified", history=history,
     )  # fmt: skip
 
@@ -765,7 +780,8 @@ def solve_window_local(
     usable = (w_all > 0).sum(axis=1) >= 2
     idx = np.flatnonzero(usable)
     q, w = np.where(mask[..., None], points_cam, 0.0)[idx], w_all[idx]
-    reason = _degenerate_reason(q, w, conf)
+    qT, wT = np.ascontiguousarray(q.transpose(1, 0, 2)), np.ascontiguousarray(w.T)
+    reason = _degenerate_reason(qT, wT, conf)
     if reason:
         return _no_estimate(W, M, reason, method="local")
     Mi, N = len(idx), W
@@ -782,7 +798,7 @@ def solve_window_local(
         s0 = np.exp(rng.normal(0, 0.3, N))
         s0[0] = 1.0
     elif init == "umeyama":
-        B = _umeyama_init(q, w).reshape(N, 3, 3).transpose(0, 2, 1)
+        B = _umeyama_init(qT, wT).reshape(N, 3, 3).transpose(0, 2, 1)
         s0 = np.linalg.norm(B, axis=(1, 2)) / np.sqrt(3)
         R0 = B / s0[:, None, None]
         U, _, Vt = np.linalg.svd(R0)
@@ -791,8 +807,8 @@ def solve_window_local(
         R0 = U @ Vt
     else:
         raise ValueError(f"solve_window_local: unknown init {init!r}")
-    red = build_reduced_problem(q, w)
-    t0, p0, _ = _recover_translations(red, q, w, s0, R0)
+    red = _build_reduced(qT, wT)
+    t0, p0, _ = _recover_translations(red, qT, wT, s0, R0)
     obs_m, obs_k = np.nonzero(w > 0)
     sw = np.sqrt(w[obs_m, obs_k])[:, None]
     qo = q[obs_m, obs_k]
@@ -850,3 +866,68 @@ def solve_window_local(
         s=s, R=R, t=t, landmarks=pfull, cost=cost, certificate=None, rank=3, inliers=inl,
         outliers=np.zeros(0, np.int64), reason=None, iterations=int(out.nfev), method="local",
     )  # fmt: skip
+
+
+def synthetic_window(
+    n_tracks: int = 200,
+    n_frames: int = 5,
+    noise_rel: float = 0.02,
+    seed: int = 0,
+    rot_sigma_rad: float = 0.05,
+    trans_sigma_m: float = 0.3,
+    scale_sigma: float = 0.05,
+    missing: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray, dict]:
+    """A random static-world window for benchmarks and demos (not used by the solver).
+
+    Landmarks uniform in a 10 × 4 × (2..15) m box in front of frame 0; per-frame similarity
+    (s_k, R_k, t_k) random around identity (frame 0 = world); observations q = R_kᵀ(p − t_k)/s_k times
+    (1 + noise_rel·ε) (depth-proportional noise); ``missing`` = fraction of dropped observations
+    (every track keeps ≥ 2).
+
+    Returns:
+        points_cam (M, N, 3), mask (M, N), truth dict (P, s, R, t).
+    """
+    rng = np.random.default_rng(seed)
+    P = rng.uniform([-5, -2, 2], [5, 2, 15], (n_tracks, 3))
+    R = Rotation.from_rotvec(rng.normal(0, rot_sigma_rad, (n_frames, 3))).as_matrix()
+    R[0] = np.eye(3)
+    t = rng.normal(0, trans_sigma_m, (n_frames, 3))
+    t[0] = 0
+    s = np.exp(rng.normal(0, scale_sigma, n_frames))
+    s[0] = 1
+    q = np.einsum("kba,mkb->mka", R, P[:, None, :] - t[None]) / s[None, :, None]
+    q = q * (1 + noise_rel * rng.standard_normal((n_tracks, n_frames, 1)))
+    mask = rng.random((n_tracks, n_frames)) >= missing
+    first = rng.integers(0, n_frames, n_tracks)
+    mask[np.arange(n_tracks), first] = True
+    mask[np.arange(n_tracks), (first + rng.integers(1, n_frames, n_tracks)) % n_frames] = True
+    return q, mask, dict(P=P, s=s, R=R, t=t)
+
+
+def compare_to_poses(result: SBAResult, world_T_cam: np.ndarray) -> dict[str, np.ndarray]:
+    """Errors of a window's solution against ground-truth camera poses (frame 0 = the window's first).
+
+    The true similarity of frame k in the gauge of frame 0 is R = R_0ᵀ R_k, t = R_0ᵀ (c_k − c_0), and
+    s = 1 when the depth is metric and exact.
+
+    Args:
+        result: ``solve_window`` output.
+        world_T_cam: (W, 4, 4) true poses of the window's frames.
+
+    Returns:
+        rot_err_deg (W,), trans_err_m (W,), true_rot_deg (W,) (angle of the true R_0ᵀR_k), scale (W,).
+    """
+    T = np.asarray(world_T_cam, dtype=np.float64)
+    if not result.ok:
+        nan = np.full(len(T), np.nan)
+        return dict(rot_err_deg=nan, trans_err_m=nan.copy(), true_rot_deg=nan.copy(), scale=nan.copy())
+    R_true = np.einsum("ba,kbc->kac", T[0, :3, :3], T[:, :3, :3])
+    t_true = (T[:, :3, 3] - T[0, :3, 3]) @ T[0, :3, :3]
+    err = Rotation.from_matrix(np.einsum("kba,kbc->kac", R_true, result.R)).magnitude()
+    return dict(
+        rot_err_deg=np.degrees(err),
+        trans_err_m=np.linalg.norm(result.t - t_true, axis=1),
+        true_rot_deg=np.degrees(Rotation.from_matrix(R_true).magnitude()),
+        scale=result.s.copy(),
+    )

@@ -21,6 +21,19 @@ assumption that LiDAR + pose labels make).
 World frame W: z up, ground z = 0, the robot starts at the origin looking along +x. The RGB camera is the
 rig's reference (level, looking along the body's heading); the event camera is offset from it.
 
+Truth-file conventions (the layout is docs/ARCHITECTURE.md's):
+
+* ``/objects/position_w`` is the object's reference point on the ground (z = 0): the cylinder axis, or the
+  box centre; ``/objects/velocity_w`` its velocity (objects translate, they never rotate);
+* ``/objects/radius_m`` is the cylinder radius, for walls (boxes) half the thickness, so a wall's face
+  towards −x lies at ``position_w.x − radius_m``; extra datasets ``/objects/height_m``,
+  ``/objects/half_width_m`` (boxes: half length of the face), ``/objects/yaw_rad`` (boxes) and
+  ``/camera/ts_us`` (the RGB times) complete the geometry;
+* ``/ttc/*`` sample each object's surface at the pixels of the left event camera at the RGB frame time
+  (what a LiDAR sharing its view can see: front-facing, in the field of view, not occluded), keep points
+  at least ``ground_height_m`` above the ground, within ``depth_cap_m`` (z in the RGB camera) and with
+  ``|CPA| ≤ cpa_max_m``, and take the minimum TTC; ``inf`` where no point qualifies (``cpa_true`` NaN).
+
 Entry points: :func:`preset_config` (``PRESETS``: forest, wall-approach, crossing-pedestrian,
 stand-still), :func:`main`, and the ``python -m ttclab synth`` CLI (:func:`cli_synth`).
 """
@@ -417,9 +430,9 @@ def _forest(conf: SyntheticConfig, rng: np.random.Generator) -> Scenario:
     sc.add("tree_000", "tree", _tree(rng, a[0], a[1], rA, dark=False))
     # pedestrian walking towards the robot's final stop, then stepping aside (true-motion TTC < 1 s)
     t_stop2 = 9.4 + V / 1.5
-    p0, p1 = tr.ahead(t_stop2, 7.5), tr.ahead(t_stop2, 1.15)
-    t1 = 6.0 + 6.35 / 1.2
-    p2 = tr.ahead(t_stop2, 1.15, left_m=2.5)
+    p0, p1 = tr.ahead(t_stop2, 7.5), tr.ahead(t_stop2, 1.0)
+    t1 = 6.0 + 6.5 / 1.2
+    p2 = tr.ahead(t_stop2, 1.0, left_m=2.5)
     sc.add("pedestrian_0", "pedestrian", _pedestrian(rng, [6.0, t1, t1 + 2.5], [p0, p1, p2]))
     # oncoming pedestrian passing 3.6 m to the right: close but outside the 3 m CPA
     q0, q1 = tr.ahead(0.0, 5.5, left_m=-3.6), tr.ahead(0.0, -1.0, left_m=-3.6)
@@ -448,16 +461,17 @@ def _wall_approach(conf: SyntheticConfig, rng: np.random.Generator) -> Scenario:
 def _crossing(conf: SyntheticConfig, rng: np.random.Generator) -> Scenario:
     V = conf.speed_mps
     tc = 5.0
-    speed = [(0.0, 0.0), (0.5, 0.0), (1.5, V), (tc - 0.6, V), (tc + 0.2, 0.5 * V), (tc + 1.2, 0.5 * V),
-             (tc + 2.0, V)]
+    # the robot keeps walking while a pedestrian crosses just ahead, then slows down briefly
+    speed = [(0.0, 0.0), (0.5, 0.0), (1.5, V), (tc + 0.3, V), (tc + 0.9, 0.5 * V), (tc + 2.0, 0.5 * V),
+             (tc + 2.6, V)]
     t_end = max(conf.duration_s, 10.0)
     sc = Scenario(Trajectory(speed, [(0.0, 0.0)], conf, t_end))
     tr = sc.traj
-    # crossing right → left 1.35 m ahead of the camera at tc (TTC < 1 s, small CPA)
-    c = tr.ahead(tc, 1.35)
+    # crossing right → left at 1.1 m/s, its axis 1.0 m ahead of the camera at tc (TTC < 1 s, small CPA)
+    c = tr.ahead(tc, 1.0)
     f = tr.heading(tc)
     left = np.array([-f[1], f[0]])
-    keys = [c - 5.6 * left, c + 5.6 * left]
+    keys = [c - 4.4 * left, c + 4.4 * left]
     sc.add("pedestrian_0", "pedestrian", _pedestrian(rng, [tc - 4.0, tc + 4.0], keys))
     # far crossing left → right, 7 m ahead at t = 2.5 s
     c2 = tr.ahead(2.5, 7.0)
@@ -475,8 +489,8 @@ def _stand_still(conf: SyntheticConfig, rng: np.random.Generator) -> Scenario:
     t_end = max(conf.duration_s, 9.0)
     sc = Scenario(Trajectory([(0.0, 0.0)], [(0.0, 0.0)], conf, t_end))
     tr = sc.traj
-    t1 = 0.5 + (8.0 - 1.15) / 1.2
-    keys = [tr.ahead(0, 8.0), tr.ahead(0, 1.15), tr.ahead(0, 1.15, left_m=2.5)]
+    t1 = 0.5 + (8.0 - 1.0) / 1.2
+    keys = [tr.ahead(0, 8.0), tr.ahead(0, 1.0), tr.ahead(0, 1.0, left_m=2.5)]
     sc.add("pedestrian_0", "pedestrian", _pedestrian(rng, [0.5, t1, t1 + 2.5], keys))
     _scatter_trees(sc, rng, conf, t_end)
     return sc
@@ -514,8 +528,8 @@ def _object_ttc(res, sc: Scenario, t_s: float, R_rgb: np.ndarray, c_rgb: np.ndar
     keep = P[:, 2] >= conf.ground_height_m
     P, k = P[keep], k[keep]
     v_obj = np.array([[*p.velocity_at(t_s), 0.0] for p in sc.prims])
-    r = (P - c_rgb) @ R_rgb
-    v_true = (v_obj[k] - v_cam) @ R_rgb
+    r = np.einsum("ni,ij->nj", P - c_rgb, R_rgb)  # R_nᵀ (x − c_n); einsum avoids a threaded BLAS GEMM
+    v_true = np.einsum("ni,ij->nj", v_obj[k] - v_cam, R_rgb)
     v_static = np.broadcast_to(-v_cam @ R_rgb, r.shape)
     front = (r[:, 2] > 0) & (r[:, 2] <= conf.depth_cap_m)
     for v, out, with_cpa in ((v_true, true_s, True), (v_static, static_s, False)):

@@ -38,6 +38,7 @@ __all__ = [
     "TrackManager",
     "TrackWindow",
     "TrackingConfig",
+    "sample_depth_nearest",
     "status_colours_rgb",
 ]
 
@@ -425,3 +426,24 @@ class TrackManager:
             other_track_ids=self._ids[other].copy(),
             other_status=self._status[other].copy(),
         )
+
+
+def sample_depth_nearest(depth_m: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Depth of the pixel each keypoint falls in (no interpolation across depth edges).
+
+    Args:
+        depth_m: (H, W) z-depth map in metres (NaN = invalid).
+        uv: (N, 2) pixel coordinates (x, y), pixel centres at integers.
+
+    Returns:
+        (N,) depths, NaN outside the image or where invalid.
+    """
+    depth_m = np.asarray(depth_m)
+    H, W = depth_m.shape
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    x = np.rint(uv[:, 0]).astype(np.int64)
+    y = np.rint(uv[:, 1]).astype(np.int64)
+    inside = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+    out = np.full(len(uv), np.nan)
+    out[inside] = depth_m[y[inside], x[inside]]
+    return out

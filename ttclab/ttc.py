@@ -46,6 +46,8 @@ __all__ = [
     "FrameDecision",
     "keypoint_status",
     "preset",
+    "trace_sequence",
+    "track_trajectories",
     "ttc_for_window",
     "with_geometry",
 ]
@@ -61,6 +63,8 @@ class DecisionConfig:
         frame: "current" (rotation-compensated) | "camera" (each sample in its own camera axes).
         use_sba: run / use the scaled bundle adjustment (off: raw lifted points).
         min_samples: valid samples a track needs for a velocity (≥ 2).
+        min_closing_mps: closing speeds −v_z below this count as "not approaching" (TTC = ∞), so that
+            round-off velocities of static points never produce huge finite TTCs.
         use_ba_outliers: with per-observation lifting, tracks rejected by the robust BA still get a
             TTC (they did not shape the poses, but their own motion is real: moving obstacles); False
             marks them BA_OUTLIER and skips them. Static-landmark lifting always skips them.
@@ -72,6 +76,7 @@ class DecisionConfig:
     frame: str = "current"
     use_sba: bool = True
     min_samples: int = 2
+    min_closing_mps: float = 1e-3
     use_ba_outliers: bool = True
     sba: SBAConfig = field(default_factory=SBAConfig)
 
@@ -232,6 +237,7 @@ def ttc_for_window(
     usable &= ~novel
     cpa, _ = closest_point_of_approach(r_now, v)
     ttc = time_to_collision(r_now, v)
+    ttc[-v[:, 2] < conf.min_closing_mps] = np.inf  # round-off velocities of static points
     far = np.linalg.norm(cpa, axis=1) > geo.cpa_max_m
     beyond = r_now[:, 2] > geo.depth_cap_m
     status[usable & (far | beyond)] = Status.NO_RISK
@@ -331,3 +337,105 @@ def preset(name: str) -> BackendPreset:
 def with_geometry(conf: DecisionConfig, **geometry_overrides) -> DecisionConfig:
     """A copy of ``conf`` with some ``GeometryConfig`` fields replaced (for sweeps)."""
     return replace(conf, geometry=replace(conf.geometry, **geometry_overrides))
+
+
+def trace_sequence(
+    seq,
+    frames: range | list[int] | None = None,
+    frontend: str = "orb",
+    backend: BackendPreset | str = "default",
+    depth_fn=None,
+    feature_conf=None,
+) -> list[dict]:
+    """Run keypoints → tracks → SBA → TTC over frames of a sequence and keep every intermediate result.
+
+    For inspection and teaching (notebook 04); ``ttclab.pipeline`` is the production loop.
+
+    Args:
+        seq: a ``ttclab.data.Sequence``.
+        frames: frame indices (consecutive; default all).
+        frontend: ``ttclab.features`` front-end name.
+        backend: a ``BackendPreset`` or its name.
+        depth_fn: ``depth_fn(i) -> (H, W)`` depth map in metres (NaN invalid); default: the synthetic
+            truth's exact RGB depth (``seq.truth.rgb_depth_m``).
+        feature_conf: optional ``FeatureConfig`` (its ``match_lags`` are capped at the tracking max_lag).
+
+    Returns:
+        one dict per frame: i, ts_us, uv (N, 2), depth_m (N,), frame (TrackFrame), window (TrackWindow),
+        sba (SBAResult | None), decision (FrameDecision), status (N,) per-keypoint statuses, and
+        window_frames (W,) the sequence indices of the window's frames.
+    """
+    import dataclasses as _dc
+
+    from .features import FeatureConfig, make_frontend, match_to_history
+    from .tracking import TrackManager, sample_depth_nearest
+
+    be = preset(backend) if isinstance(backend, str) else backend
+    if depth_fn is None:
+        if getattr(seq, "truth", None) is None:
+            raise ValueError(
+                f"trace_sequence: {seq.path}: no depth_fn given and the sequence has no synthetic truth"
+            )
+        depth_fn = seq.truth.rgb_depth_m
+    fconf = feature_conf or FeatureConfig()
+    lags = tuple(lag for lag in range(1, be.tracking.max_lag + 1))
+    fconf = _dc.replace(fconf, match_lags=lags)
+    fe = make_frontend(frontend, fconf)
+    tm = TrackManager(be.tracking)
+    frames = list(range(len(seq)) if frames is None else frames)
+    history: list = []
+    out = []
+    for i in frames:
+        feats = fe.detect(seq.rgb(i))
+        matches = match_to_history(fe, history, feats) if history else {}
+        uv = np.asarray(feats.keypoints, np.float64)
+        d = sample_depth_nearest(depth_fn(i), uv)
+        tf = tm.update(int(seq.ts_us[i]), uv, d, matches, seq.K, seq.dist)
+        win = tm.window()
+        use = be.decision.use_sba and win.n_tracks
+        sba = solve_window(win.points_cam, win.mask, be.sba) if use else None
+        dec = ttc_for_window(win, be.decision, sba)
+        history = (history + [feats])[-be.tracking.max_lag :]
+        out.append(
+            dict(
+                i=i, ts_us=int(seq.ts_us[i]), uv=uv, depth_m=d, frame=tf, window=win, sba=sba, decision=dec,
+                status=keypoint_status(tf, dec), window_frames=np.searchsorted(seq.ts_us, win.ts_us),
+            )  # fmt: skip
+        )
+    return out
+
+
+def track_trajectories(record: dict, track_id: int, world_T_cam: np.ndarray | None = None) -> dict:
+    """Raw, BA-refined and (optionally) true relative trajectories of one track in a traced frame.
+
+    Args:
+        record: one element of ``trace_sequence``'s output.
+        track_id: a track of the record's window.
+        world_T_cam: optional (W, 4, 4) true poses of the window frames: the truth is the track's
+            lifted points moved to the world with them, averaged (a static point), and seen from each
+            camera centre in the current camera's axes, R_nᵀ(x − c_k).
+
+    Returns:
+        t_s (W,) times relative to now; raw (W, 3) lifted points in each frame's own camera;
+        refined (W, 3) r(t_k) = R_nᵀ R_k s_k q_k (NaN without an SBA estimate); truth (W, 3) or None.
+    """
+    from .geometry import relative_positions_from_poses, transform_points
+
+    win: TrackWindow = record["window"]
+    rows = np.flatnonzero(win.track_ids == track_id)
+    if len(rows) == 0:
+        raise ValueError(f"track_trajectories: track {track_id} is not in the window of frame {record['i']}")
+    j = int(rows[0])
+    raw = win.points_cam[j]
+    sba: SBAResult | None = record["sba"]
+    if sba is not None and sba.ok:
+        refined = relative_trajectories(win.points_cam[j : j + 1], sba.s, sba.R)[0]
+    else:
+        refined = np.full_like(raw, np.nan)
+    truth = None
+    if world_T_cam is not None:
+        T = np.asarray(world_T_cam, dtype=np.float64)
+        ok = win.mask[j]
+        x = np.mean([transform_points(T[k], raw[k][None])[0] for k in np.flatnonzero(ok)], axis=0)
+        truth = relative_positions_from_poses(x[None], T)[0]
+    return dict(t_s=win.t_s, raw=raw, refined=refined, truth=truth)

@@ -1,0 +1,103 @@
+"""The whole geometry back-end per frame: track manager → window → certified SBA → TTC decision.
+
+A synthetic stream (camera walking forward at 1 m/s with a gait-like yaw/pitch sway, static points in
+front, 1 % depth noise, 5 % of the tracks replaced every frame) feeds ``TrackManager.update`` with
+identity matches; every frame then runs ``window()``, ``solve_window`` and ``ttc_for_window`` exactly as
+the pipeline does. Prints the median (and 90th percentile) ms per stage and in total, single thread.
+Target: ≤ 2 ms per frame median at 500 tracks, window 5, one core.
+
+    python benchmarks/bench_backend.py [--tracks 500] [--window 5] [--frames 80] [--preset default]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def stream(n_tracks: int, n_frames: int, seed: int = 0, churn: float = 0.05, noise: float = 0.01):
+    """Yield (ts_us, uv, depth_m, matches, K) of a forward-walking camera among static points."""
+    from scipy.spatial.transform import Rotation
+
+    from ttclab.geometry import project_points
+
+    rng = np.random.default_rng(seed)
+    K = np.array([[320.0, 0, 320], [0, 320.0, 200], [0, 0, 1]])
+
+    def new_points(k, z0):
+        return np.stack([rng.uniform(-8, 8, k), rng.uniform(-2, 1.5, k), z0 + rng.uniform(2, 18, k)], 1)
+
+    P = new_points(n_tracks, 0.0)
+    for n in range(n_frames):
+        t = n * 0.04
+        c = np.array([0.0, 0.0, 1.0 * t])
+        R = Rotation.from_rotvec([0.03 * np.sin(2 * np.pi * 2 * t), 0.1 * np.sin(0.5 * t), 0.0]).as_matrix()
+        replace = rng.random(n_tracks) < (churn if n else 1.0)
+        pc = (P - c) @ R
+        replace |= (pc[:, 2] < 1.0) | (np.abs(pc[:, 0]) > pc[:, 2])  # behind / out of view
+        P[replace] = new_points(int(replace.sum()), c[2])
+        pc = (P - c) @ R
+        uv, z = project_points(pc, K)
+        depth = z * (1 + noise * rng.standard_normal(n_tracks))
+        keep = np.flatnonzero(~replace)
+        matches = {1: np.stack([keep, keep], 1)} if n else {}
+        yield n * 40000, uv, depth, matches, K
+
+
+def main(argv: list[str] | None = None) -> int:
+    from ttclab.sba import solve_window
+    from ttclab.tracking import TrackManager
+    from ttclab.ttc import preset, ttc_for_window
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tracks", type=int, default=500)
+    ap.add_argument("--window", type=int, default=5)
+    ap.add_argument("--frames", type=int, default=80)
+    ap.add_argument("--preset", default="default")
+    args = ap.parse_args(argv)
+    import dataclasses
+
+    be = preset(args.preset)
+    tconf = dataclasses.replace(be.tracking, window=args.window, min_observations=None)
+    tm = TrackManager(tconf)
+    rows = []
+    for n, (ts, uv, depth, matches, K) in enumerate(stream(args.tracks, args.frames)):
+        c0 = time.process_time()
+        t0 = time.perf_counter()
+        tm.update(ts, uv, depth, matches, K)
+        t1 = time.perf_counter()
+        win = tm.window()
+        t2 = time.perf_counter()
+        res = solve_window(win.points_cam, win.mask, be.sba) if win.n_tracks else None
+        t3 = time.perf_counter()
+        dec = ttc_for_window(win, be.decision, res)
+        t4 = time.perf_counter()
+        cpu = time.process_time() - c0
+        if n >= args.window + 2:  # steady state
+            ok = res is not None and res.certified
+            rows.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0, cpu, win.n_tracks, ok))
+        _ = dec
+    a = np.array([r[:6] for r in rows]) * 1e3
+    print(f"machine: {platform.platform()} | os.cpu_count={os.cpu_count()} | "
+          f"python {platform.python_version()} | single thread | preset {args.preset}")  # fmt: skip
+    print("note: timings on a shared machine vary; the lead reruns benchmarks on an idle machine.\n")
+    print(f"tracks per frame {args.tracks}, window {args.window}, frames measured {len(rows)}, "
+          f"median tracks in BA {int(np.median([r[6] for r in rows]))}, "
+          f"certified {sum(r[7] for r in rows)}/{len(rows)}\n")  # fmt: skip
+    print(f"{'stage':<16} {'median ms':>10} {'p90 ms':>8}")
+    for i, name in enumerate(["track update", "window", "sba", "ttc decision", "total", "total (CPU time)"]):
+        print(f"{name:<16} {np.median(a[:, i]):>10.3f} {np.percentile(a[:, i], 90):>8.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,55 @@
+"""Benchmark of the synthetic scene generator: milliseconds per RGB frame (all files written).
+
+Each run generates the ``forest`` preset (RGB + stereo pair + event-camera truth render per frame, depth_gt
+at 10 Hz, truth file) for a short duration, at the default scale 0.25 (320×200) and at 0.5 (640×400), and
+reports the median over repeats. Usage::
+
+    python benchmarks/bench_synthetic.py [--duration 2.0] [--repeats 3] [--scales 0.25 0.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from ttclab import synthetic
+
+
+def bench(scale: float, duration_s: float, repeats: int, preset: str) -> tuple[float, int]:
+    """Median wall-clock ms per frame over ``repeats`` generations, and the frame count."""
+    conf = synthetic.preset_config(preset, resolution_scale=scale, duration_s=duration_s, progress=False)
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):
+            t0 = time.perf_counter()
+            synthetic.main(conf, Path(tmp) / f"run{r}")
+            times.append(time.perf_counter() - t0)
+    n = int(round(duration_s * conf.fps))
+    return 1e3 * statistics.median(times) / n, n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--duration", type=float, default=2.0, help="seconds of scene per run")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--scales", type=float, nargs="+", default=[0.25, 0.5])
+    ap.add_argument("--preset", default="forest", choices=sorted(synthetic.PRESETS))
+    args = ap.parse_args()
+    print(f"machine: {platform.platform()} | {platform.processor() or platform.machine()} | "
+          f"cpu_count={os.cpu_count()} | python {platform.python_version()}")
+    print(f"preset={args.preset} duration={args.duration}s repeats={args.repeats} (median)")
+    default_n = int(round(synthetic.preset_config(args.preset).duration_s * 25))
+    print(f"{'scale':>6} {'RGB size':>10} {'frames':>7} {'ms/frame':>9} {'full preset (s)':>16}")
+    for s in args.scales:
+        ms, n = bench(s, args.duration, args.repeats, args.preset)
+        w, h = round(1280 * s), round(800 * s)
+        print(f"{s:>6.3g} {f'{w}x{h}':>10} {n:>7d} {ms:>9.1f} {ms * default_n / 1e3:>16.1f}")
+
+
+if __name__ == "__main__":
+    main()

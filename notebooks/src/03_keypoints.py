@@ -1,0 +1,205 @@
+"""Generator of ``notebooks/03_keypoints.ipynb`` (keypoint front-ends compared).
+
+Run ``/work/venv/bin/python notebooks/src/03_keypoints.py`` from the repository root; it rewrites the
+notebook (without outputs). Execute it with
+``papermill notebooks/03_keypoints.ipynb /tmp/03.out.ipynb -k python3 [-p sequence_path /path/to/tum]``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import nbformat
+
+CELLS: list[tuple[str, str, list[str]]] = [
+    (
+        "markdown",
+        """# 03 — Keypoint front-ends: ORB vs SIFT vs XFeat vs ALIKED (vs SuperPoint)
+
+The TTC pipeline needs keypoints that are matched frame to frame **on the obstacles**, including dark,
+low-contrast tree trunks (the paper's Fig. on keypoint coverage). For each front-end of
+`ttclab.features` this notebook shows
+
+1. the keypoints of frame 0 that have a match in frame 1 (one panel per method);
+2. spatial coverage: the share of grid cells holding a matched keypoint — over the whole image, over
+   dark / low-contrast cells (`ttclab.features.low_contrast_mask`), and over obstacle cells (synthetic
+   scenes: object id ≥ 1 from the generator's truth);
+3. the distribution of track lengths from chaining frame-to-frame matches (`ttclab.features.track_lengths`);
+4. time per frame (detection) and per pair (matching) on this machine.
+
+Default data: a small synthetic `forest` scene generated with `ttclab.synthetic`. Set `sequence_path` to a
+TUM RGB-D folder or an M3ED sequence to run on real images. SuperPoint+SuperGlue runs when weight files
+are given (`superpoint_weights`, `superglue_weights`; they are not distributed with ttclab).""",
+        [],
+    ),
+    (
+        "code",
+        """# Parameters (papermill)
+sequence_path = ""  # TUM folder / M3ED prefix; empty = generate a synthetic scene
+preset = "forest"  # synthetic preset when sequence_path is empty
+seed = 0
+resolution_scale = 0.25  # synthetic image scale of M3ED's 1280x800 (0.25 = 320x200)
+cache_dir = ""  # where the synthetic scene is written; empty = a temp folder
+start_frame = 0
+n_frames = 12
+image_scale = 1.0  # resize frames (e.g. 0.5 for full-resolution M3ED on CPU)
+frontends = ["orb", "sift", "xfeat-lighterglue", "aliked-lightglue"]
+superpoint_weights = ""  # path to superpoint_v1.pth: adds superpoint-superglue
+superglue_weights = ""  # path to superglue_outdoor.pth / superglue_indoor.pth
+max_keypoints = 512
+cell_px = 16
+torch_threads = 2
+device = "cpu"
+min_track_len = 5""",
+        ["parameters"],
+    ),
+    (
+        "code",
+        """import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from ttclab import features, synthetic
+from ttclab.data import open_sequence
+from ttclab.paths import REPO_ROOT
+
+FIG_DIR = REPO_ROOT / "figures"
+FIG_DIR.mkdir(exist_ok=True)
+
+if sequence_path:
+    seq = open_sequence(sequence_path, require_ground_truth=False)
+else:
+    out = Path(cache_dir) if cache_dir else Path(tempfile.mkdtemp(prefix="ttclab_nb03_"))
+    duration_s = (start_frame + n_frames + 2) / 25.0
+    conf = synthetic.preset_config(preset, seed=seed, duration_s=duration_s, resolution_scale=resolution_scale,
+                                   progress=False)
+    seq = open_sequence(synthetic.main(conf, out / f"{preset}_s{seed}"))
+frames, object_ids = features.load_frames(seq, start_frame, n_frames, image_scale)
+print(seq, "| frames used:", len(frames), "| image", frames[0].shape[1], "x", frames[0].shape[0])""",
+        [],
+    ),
+    (
+        "code",
+        """names = list(frontends)
+if superpoint_weights and superglue_weights:
+    names.append("superpoint-superglue")
+fconf = features.FeatureConfig(max_keypoints=max_keypoints, torch_threads=torch_threads, device=device,
+                               superpoint_weights=superpoint_weights or None,
+                               superglue_weights=superglue_weights or None)
+stats = {}
+for name in names:
+    stats[name] = features.sequence_statistics(features.make_frontend(name, fconf), frames, object_ids,
+                                               cell_px=cell_px)
+table = pd.DataFrame([s.summary(min_track_len) for s in stats.values()]).set_index("frontend")
+table.round(3)""",
+        [],
+    ),
+    (
+        "markdown",
+        """## Keypoints of frame 0 with a match in frame 1
+Green: matched keypoints; red: detected but unmatched.""",
+        [],
+    ),
+    (
+        "code",
+        """fig, axes = plt.subplots(1, len(stats), figsize=(4.2 * len(stats), 3.4), squeeze=False)
+for ax, (name, s) in zip(axes[0], stats.items()):
+    f0, m = s.features[0], s.matches[0]
+    matched = np.zeros(len(f0), bool)
+    matched[m.pairs[:, 0]] = True
+    ax.imshow(frames[0])
+    ax.scatter(*f0.keypoints[~matched].T, s=3, c="red", alpha=0.5, linewidths=0)
+    ax.scatter(*f0.keypoints[matched].T, s=4, c="lime", linewidths=0)
+    ax.set_title(f"{name}: {matched.sum()} / {len(f0)} matched", fontsize=9)
+    ax.axis("off")
+fig.tight_layout()
+fig.savefig(FIG_DIR / f"03_keypoints_matched_{seq.kind}.png", dpi=110)""",
+        [],
+    ),
+    (
+        "markdown",
+        """## Spatial coverage
+Share of grid cells (`cell_px` pixels) that hold a keypoint matched into the next frame, median over
+frame pairs. "dark / low contrast" counts only cells that are mostly dark or flat; "obstacles" only cells
+mostly covered by an object (synthetic truth).""",
+        [],
+    ),
+    (
+        "code",
+        """cov = table[["coverage", "coverage_dark", "coverage_objects"]].rename(
+    columns={"coverage": "whole image", "coverage_dark": "dark / low contrast", "coverage_objects": "obstacles"})
+ax = cov.plot.bar(figsize=(7, 3.5), rot=0)
+ax.set_ylabel("share of cells with a match")
+ax.set_ylim(0, 1)
+ax.figure.tight_layout()
+ax.figure.savefig(FIG_DIR / f"03_coverage_{seq.kind}.png", dpi=110)
+cov.round(3)""",
+        [],
+    ),
+    (
+        "markdown",
+        """## Track lengths
+Tracks from chaining frame-to-frame matches (a keypoint never matched is a track of length 1). The
+pipeline needs tracks of at least the window length (5 frames) for a TTC estimate.""",
+        [],
+    ),
+    (
+        "code",
+        """fig, ax = plt.subplots(figsize=(7, 3.5))
+for name, s in stats.items():
+    tl = np.sort(s.track_lengths[s.track_lengths >= 2])
+    if len(tl):
+        ax.step(tl, 1.0 - np.arange(len(tl)) / len(tl), where="post", label=f"{name} ({len(tl)} tracks)")
+ax.axvline(5, color="k", lw=0.8, ls="--")
+ax.set_xlabel("track length (frames)")
+ax.set_ylabel("share of tracks >= this long")
+ax.set_title("tracks of >= 2 frames, chained lag-1 matches", fontsize=9)
+ax.legend(fontsize=8)
+fig.tight_layout()
+fig.savefig(FIG_DIR / f"03_track_lengths_{seq.kind}.png", dpi=110)""",
+        [],
+    ),
+    (
+        "markdown",
+        """## Time per frame
+Measured inside this notebook on this machine (median over frames / pairs; shared CPUs make these noisy;
+`benchmarks/bench_features.py` gives the controlled numbers).""",
+        [],
+    ),
+    (
+        "code",
+        """timing = table[["detect_ms", "match_ms"]].rename(columns={"detect_ms": "detect (ms/frame)",
+                                                          "match_ms": "match (ms/pair)"})
+ax = timing.plot.bar(figsize=(7, 3.5), rot=0, logy=True)
+ax.set_ylabel("ms")
+ax.figure.tight_layout()
+ax.figure.savefig(FIG_DIR / f"03_timing_{seq.kind}.png", dpi=110)
+timing.round(1)""",
+        [],
+    ),
+]
+
+
+def build(path: Path | None = None) -> Path:
+    """Write the notebook (no outputs) and return its path."""
+    path = path or Path(__file__).resolve().parents[1] / "03_keypoints.ipynb"
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    for kind, src, tags in CELLS:
+        cell = nbformat.v4.new_markdown_cell(src) if kind == "markdown" else nbformat.v4.new_code_cell(src)
+        if tags:
+            cell.metadata["tags"] = list(tags)
+        nb.cells.append(cell)
+    nbformat.validate(nb)
+    nbformat.write(nb, str(path))
+    return path
+
+
+if __name__ == "__main__":
+    print(build())

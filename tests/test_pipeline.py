@@ -1,0 +1,201 @@
+"""End to end: CLI run → evaluate on a synthetic wall approach, resume, dask, configuration round trip."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ttclab import evaluate, pipeline
+from ttclab.__main__ import main as cli
+from ttclab.pipeline import PipelineConfig
+
+# A fast wall approach: 2 m/s from 8 m, stopping 0.5 m before the wall (~160 frames at 320x200).
+WALL = {"speed_mps": 2.0}
+
+
+@pytest.fixture(scope="module")
+def wall(make_scene):
+    return make_scene("wall-approach", seed=0, **WALL)
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("pipeline_cache")
+
+
+def _frames_wo_timing(run_dir):
+    df = pd.read_csv(run_dir / "frames.csv")
+    return df[[c for c in df.columns if not c.startswith("ms_")]]
+
+
+# ---------------------------------------------------------------------------------------------- config
+
+
+def test_presets_differ_where_documented():
+    paper, default = PipelineConfig.preset("paper"), PipelineConfig.preset("default")
+    assert paper.ground.enabled is False and default.ground.enabled is True
+    assert paper.decision.lifting == "static-landmark" and default.decision.lifting == "per-observation"
+    assert tuple(paper.features.match_lags) == (1,) and tuple(default.features.match_lags) == (1, 2)
+    assert paper.tracking.max_lag == 1 and default.tracking.max_lag == 2
+    assert not paper.match_filter and default.match_filter
+    with pytest.raises(ValueError, match="preset"):
+        PipelineConfig.preset("best")
+
+
+def test_config_roundtrip_yaml_json(tmp_path):
+    conf = PipelineConfig.preset("default").replace(**{"tracking.window": 7, "depth": "sensor",
+                                                       "decision.geometry.cpa_max_m": 2.5})
+    assert conf.tracking.window == 7 and conf.decision.geometry.cpa_max_m == 2.5
+    for name in ("c.yaml", "c.json"):
+        conf.save(tmp_path / name)
+        back = PipelineConfig.load(tmp_path / name)
+        assert back == conf
+        assert isinstance(back.features.match_lags, tuple)
+    with pytest.raises(ValueError, match="unknown field"):
+        conf.replace(**{"tracking.windw": 3})
+    (tmp_path / "bad.yaml").write_text("tracking:\n  windw: 3\n")
+    with pytest.raises(ValueError, match="windw"):
+        PipelineConfig.load(tmp_path / "bad.yaml")
+    (tmp_path / "partial.yaml").write_text("preset: paper\ntracking:\n  window: 3\n")
+    part = PipelineConfig.load(tmp_path / "partial.yaml")
+    assert part.tracking.window == 3 and part.decision.lifting == "static-landmark"
+
+
+def test_named_config_files_match_presets():
+    from ttclab.paths import REPO_ROOT
+
+    for name in ("paper", "default"):
+        assert PipelineConfig.load(REPO_ROOT / "configs" / f"{name}.yaml") == PipelineConfig.preset(name)
+
+
+def test_match_lags_beyond_max_lag_rejected():
+    from ttclab.features import FeatureConfig
+    from ttclab.tracking import TrackingConfig
+
+    with pytest.raises(ValueError, match="max_lag"):
+        PipelineConfig(features=FeatureConfig(match_lags=(1, 2)), tracking=TrackingConfig(max_lag=1))
+
+
+# ---------------------------------------------------------------------------------------------- helpers
+
+
+def test_sample_depth_nearest_and_median():
+    d = np.arange(20, dtype=np.float32).reshape(4, 5)
+    d[1, 1] = np.nan
+    uv = np.array([[0.2, 0.4], [3.6, 2.4], [1.0, 1.0], [-1.0, 0.0], [4.4, 3.4]])
+    out = pipeline.sample_depth(d, uv, "nearest")
+    # (u, v) -> row round(v), column round(u): (0,0)=0, (4,2)=14, (1,1)=NaN, outside=NaN, (4,3)=19
+    np.testing.assert_array_equal(out[[0, 1, 4]], [0.0, 14.0, 19.0])
+    assert np.isnan(out[2]) and np.isnan(out[3])
+    med = pipeline.sample_depth(d, uv, "median3")
+    # the 3x3 block around (1,1) without the NaN: {0,1,2,5,7,10,11,12} -> median 6
+    assert med[2] == pytest.approx(6.0)
+
+
+def test_motion_filter_drops_jumps_keeps_coherent_mover():
+    rng = np.random.default_rng(0)
+    p0 = rng.uniform(0, 300, size=(60, 2))
+    p1 = p0 + np.array([3.0, 1.0]) + rng.normal(0, 0.3, size=p0.shape)
+    p1[:10] = p0[:10] + np.array([-15.0, 0.0])  # a coherent cluster moving differently...
+    p0[:10] = rng.uniform(0, 20, size=(10, 2))  # ...kept together in one image corner
+    p1[:10] = p0[:10] + np.array([-15.0, 0.0])
+    p1[50] = p0[50] + np.array([80.0, -40.0])  # two descriptor mismatches
+    p1[51] = p0[51] + np.array([-60.0, 70.0])
+    pairs = np.stack([np.arange(60), np.arange(60)], axis=1)
+    kept = pipeline.filter_matches_motion(p0, p1, pairs, k=6, tol_px=5.0, tol_rel=0.5)
+    assert 50 not in kept[:, 0] and 51 not in kept[:, 0]
+    assert set(range(10)) <= set(kept[:, 0].tolist())
+    assert len(kept) >= 56
+
+
+# ---------------------------------------------------------------------------------------------- end to end
+
+
+def test_cli_run_evaluate_wall_approach(wall, tmp_path, cache_dir, capsys):
+    """Sensor depth on an analytic wall approach: the alarms are the labelled frames, up to the boundary."""
+    from ttclab.data import open_sequence
+
+    run, ev = tmp_path / "run", tmp_path / "eval"
+    assert cli(["run", str(wall), "--out", str(run), "--depth", "sensor", "--cache", str(cache_dir),
+                "--no-progress"]) == 0
+    frames = pd.read_csv(run / "frames.csv")
+    for col in ("ts_us", "min_ttc_s", "alarm", "primitive_x", "primitive_z"):
+        assert col in frames
+    seq = open_sequence(wall)
+    assert len(frames) == len(seq) and (frames["ts_us"].to_numpy() == seq.ts_us).all()
+    # no estimate <=> empty min_ttc_s and alarm 0 (the first window-1 frames have no eligible track)
+    assert frames["min_ttc_s"].iloc[:4].isna().all() and (frames["alarm"].iloc[:4] == 0).all()
+    assert json.loads((run / "run.json").read_text())["status"] == "complete"
+    assert PipelineConfig.load(run / "config.yaml").depth == "sensor"
+    kp = pd.read_parquet(run / "keypoints.parquet")
+    assert {"frame", "track_id", "u", "v", "status", "ttc_s"} <= set(kp.columns)
+
+    assert cli(["evaluate", str(run), "--out", str(ev)]) == 0
+    capsys.readouterr()
+    t1 = pd.read_csv(ev / "table1_binary.csv", index_col=0)
+    tp, fp, tn, fn = (int(t1.loc[r, "Total"]) for r in evaluate.TABLE1_ROWS[:4])
+    assert tp + fp + tn + fn == len(seq)  # every frame of a synthetic scene has ground truth
+
+    # independent truth: the generator's analytic static-world min TTC of the wall
+    truth = np.asarray(seq.truth.min_ttc_static_s, float)
+    pos = truth < 1.0
+    assert 5 <= pos.sum() <= 40  # the scene has one alarm episode
+    alarm = frames["alarm"].to_numpy(bool)
+    far_from_boundary = np.abs(truth - 1.0) > 0.15
+    # away from the 1 s boundary, prediction and truth agree on at least 95 % of the frames
+    agree = (alarm == pos)[far_from_boundary]
+    assert agree.mean() >= 0.95, agree.mean()
+    assert tp >= 0.8 * pos.sum()
+    summary = json.loads((ev / "summary.json").read_text())
+    assert summary["obstacles"] == 1 and summary["obstacles_detected"] == 1
+    assert (ev / "table1_binary.tex").is_file() and (ev / "table3_actions.md").is_file()
+
+
+def test_resume_gives_identical_outputs(wall, tmp_path, cache_dir):
+    conf = PipelineConfig.preset("default", depth="sensor", progress=False, cache_dir=str(cache_dir),
+                                 chunk_frames=10)
+    full = pipeline.main(conf, wall, tmp_path / "full", frames=45)
+    part = tmp_path / "part"
+    pipeline.main(conf, wall, part, frames=45, stop_after=23)  # killed in the middle of the 3rd chunk
+    meta = json.loads((part / "run.json").read_text())
+    assert meta["status"] == "partial" and meta["frames_done"] == 20
+    assert not (part / "frames.csv").exists()
+    pipeline.main(conf, wall, part, frames=45, stop_after=12)  # a second interruption
+    pipeline.main(conf, wall, part, frames=45)
+    assert json.loads((part / "run.json").read_text())["status"] == "complete"
+    pd.testing.assert_frame_equal(_frames_wo_timing(full), _frames_wo_timing(part))
+    pd.testing.assert_frame_equal(pd.read_parquet(full / "keypoints.parquet"),
+                                  pd.read_parquet(part / "keypoints.parquet"))
+    # a different configuration in the same folder is refused
+    with pytest.raises(ValueError, match="another configuration"):
+        pipeline.main(conf.replace(**{"tracking.window": 4}), wall, part, frames=45)
+
+
+def test_dask_executor_matches_serial(wall, tmp_path, cache_dir):
+    conf = PipelineConfig.preset("default", depth="sensor", progress=False, cache_dir=str(cache_dir))
+    seqs = [wall, wall]
+    names = ["a", "b"]
+    serial = pipeline.run_many(conf, seqs, tmp_path / "serial", frames=30, names=names)
+    dask_runs = pipeline.run_many(conf, seqs, tmp_path / "dask", frames=30, names=names, executor="dask",
+                                  jobs=1)
+    ec = evaluate.EvalConfig(column="run", label_cache_dir=str(tmp_path / "labels"))
+    r1 = evaluate.main(ec, serial)
+    r2 = evaluate.main(ec, dask_runs)
+    pd.testing.assert_frame_equal(r1.table1, r2.table1)
+    pd.testing.assert_frame_equal(r1.table3, r2.table3)
+    for a, b in zip(serial, dask_runs):
+        pd.testing.assert_frame_equal(_frames_wo_timing(a), _frames_wo_timing(b))
+
+
+def test_bad_inputs(tmp_path):
+    from ttclab.data import DataError
+
+    with pytest.raises((DataError, FileNotFoundError)):
+        pipeline.main(PipelineConfig.preset("default"), tmp_path / "nothing_here", tmp_path / "out")
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        PipelineConfig.load(tmp_path / "missing.yaml")
+    with pytest.raises(ValueError, match="executor"):
+        pipeline.run_many(PipelineConfig(), [tmp_path], tmp_path / "o", executor="slurm")

@@ -1,0 +1,232 @@
+"""TTC decision: hand-worked cases, ablation switches, and properties (hypothesis)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from ttclab.tracking import Status, TrackFrame, TrackWindow
+from ttclab.ttc import DecisionConfig, keypoint_status, preset, ttc_for_window
+
+DT_US = 40000
+W = 5
+
+
+def background(n=30, seed=0):
+    """Static points far to the sides (CPA > 3 m): they constrain the BA but never collide."""
+    rng = np.random.default_rng(seed)
+    side = np.where(rng.random(n) < 0.5, -1.0, 1.0)
+    return np.stack([side * rng.uniform(6, 10, n), rng.uniform(-2, 2, n), rng.uniform(5, 15, n)], axis=1)
+
+
+def make_window(points_w, cam_c, cam_R, ts_us=None, bg=True):
+    """TrackWindow from world points ((P,3) static or (P,W,3) moving) and camera poses (W,3), (W,3,3)."""
+    x = np.asarray(points_w, float)
+    if x.ndim == 2:
+        x = np.repeat(x[:, None, :], len(cam_c), axis=1)
+    if bg:
+        b = background()
+        x = np.concatenate([x, np.repeat(b[:, None, :], len(cam_c), axis=1)])
+    q = np.einsum("kba,pkb->pka", cam_R, x - cam_c[None])
+    P = len(q)
+    ts = np.arange(len(cam_c)) * DT_US if ts_us is None else np.asarray(ts_us)
+    return TrackWindow(
+        ts_us=ts.astype(np.int64), track_ids=np.arange(P, dtype=np.int64),
+        uv=np.full((P, len(ts), 2), np.nan), depth_m=q[..., 2].copy(), points_cam=q,
+        mask=np.ones((P, len(ts)), bool),
+    )  # fmt: skip
+
+
+def forward(speed=1.0, n=W):
+    t = np.arange(n) * DT_US * 1e-6
+    return np.stack([np.zeros(n), np.zeros(n), speed * t], 1), np.tile(np.eye(3), (n, 1, 1))
+
+
+CONFIGS = {
+    "default": DecisionConfig(),
+    "no-sba": DecisionConfig(use_sba=False),
+    "static-landmark": DecisionConfig(lifting="static-landmark"),
+    "paper": preset("paper").decision,
+}
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_head_on_1mps_from_2m_is_2s(name):
+    c, R = forward(1.0)
+    obstacle = np.array([[0.3, 0.0, c[-1, 2] + 2.0]])  # 2 m ahead of the current camera, 0.3 m right
+    d = ttc_for_window(make_window(obstacle, c, R), CONFIGS[name])
+    assert d.reason is None
+    assert d.min_ttc_s == pytest.approx(2.0, abs=1e-6)
+    assert d.chosen_track_id == 0 and d.status[0] == Status.MIN_TTC
+    np.testing.assert_allclose(d.cpa[0], [0.3, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(d.primitive, [-1.0, 0.0], atol=1e-6)  # CPA to the right → move left
+    assert not d.alarm
+    assert (d.status[1:] == Status.NO_RISK).all()
+
+
+def test_alarm_below_one_second():
+    c, R = forward(1.0)
+    d = ttc_for_window(make_window(np.array([[0.0, 0.2, c[-1, 2] + 0.8]]), c, R))
+    assert d.min_ttc_s == pytest.approx(0.8, abs=1e-6) and d.alarm
+    np.testing.assert_allclose(d.primitive, [1.0, 0.0])  # on the axis: tie rule, sidestep right
+
+
+def test_passing_4m_to_the_side_is_no_risk():
+    c, R = forward(1.0)
+    d = ttc_for_window(make_window(np.array([[4.0, 0.0, 6.0]]), c, R))
+    assert d.reason is None and d.status[0] == Status.NO_RISK
+    assert d.ttc_s[0] == pytest.approx(6.0 - c[-1, 2], abs=1e-6)  # approaching, but it passes by
+    assert d.min_ttc_s == np.inf and d.chosen_track_id == -1 and np.isnan(d.primitive).all()
+
+
+def test_pure_rotation_gives_no_finite_ttc():
+    n = W
+    c = np.zeros((n, 3))
+    R = Rotation.from_rotvec(np.outer(np.arange(n) * 0.04, [0, 1.0, 0])).as_matrix()  # 1 rad/s yaw
+    pts = np.array([[-1.0, 0.0, 2.0], [1.0, 0.2, 2.5], [0.0, -0.3, 1.5]])
+    d = ttc_for_window(make_window(pts, c, R), DecisionConfig())
+    assert d.reason is None and d.min_ttc_s == np.inf
+    assert np.all(~np.isfinite(d.ttc_s) | (d.status == Status.NO_RISK))
+    np.testing.assert_allclose(d.velocity[:3], 0, atol=1e-6)
+    # without rotation compensation the same camera rotation makes a (false) approaching point
+    raw = ttc_for_window(make_window(pts, c, R), DecisionConfig(use_sba=False))
+    assert np.isfinite(raw.min_ttc_s)
+
+
+def test_point_from_the_left_primitive_points_right():
+    # camera still; an obstacle 2 m ahead, 1 m left, moving right and towards the camera
+    c, R = forward(0.0)
+    t = np.arange(W) * DT_US * 1e-6
+    v = np.array([0.25, 0.0, -1.0])
+    x_now = np.array([-1.0, 0.0, 2.0])
+    x = (x_now[None] + v[None] * (t - t[-1])[:, None])[None]
+    d = ttc_for_window(make_window(x, c, R), DecisionConfig())
+    assert d.min_ttc_s == pytest.approx(2.0, abs=1e-6)
+    tau = -(x_now @ v) / (v @ v)
+    cpa = x_now + v * tau  # (−0.4706, 0, −0.1176)
+    np.testing.assert_allclose(d.cpa[0], cpa, atol=1e-6)
+    assert d.primitive[0] > 0.9  # points right
+    np.testing.assert_allclose(d.primitive, -cpa[[0, 2]] / np.linalg.norm(cpa[[0, 2]]), atol=1e-6)
+
+
+def test_moving_obstacle_static_landmark_loses_its_motion():
+    """A pedestrian walking at the still camera: per-observation lifting sees it, static-landmark can't."""
+    c, R = forward(0.0)
+    t = np.arange(W) * DT_US * 1e-6
+    rng = np.random.default_rng(0)
+    ped = np.array([0.2, 0.0, 3.0]) + np.array([0, 0, -1.5]) * (t - t[-1])[:, None]
+    ped = ped[None] + rng.normal(0, 0.2, (8, 1, 3))
+    ground = np.stack([rng.uniform(-3, 3, 40), np.full(40, 1.2), rng.uniform(1.5, 8, 40)], 1)
+    win = make_window(np.concatenate([ped, np.repeat(ground[:, None], W, 1)]), c, R)
+    d = ttc_for_window(win, DecisionConfig())
+    assert d.sba.ok and d.ba_outlier[:8].all() and not d.ba_outlier[8:].any()
+    assert d.min_ttc_s == pytest.approx(float(np.min(ped[:, -1, 2])) / 1.5, rel=1e-6)
+    s = ttc_for_window(win, DecisionConfig(lifting="static-landmark"))
+    assert (s.status[:8] == Status.BA_OUTLIER).all() and s.min_ttc_s == np.inf
+
+
+def test_no_estimate_reasons_and_exclusion():
+    c, R = forward(1.0)
+    win = make_window(np.array([[0.0, 0.0, 3.0]]), c, R)
+    empty = dataclasses.replace(
+        win, track_ids=win.track_ids[:0], uv=win.uv[:0], depth_m=win.depth_m[:0],
+        points_cam=win.points_cam[:0], mask=win.mask[:0],
+    )  # fmt: skip
+    d = ttc_for_window(empty)
+    assert d.reason and np.isnan(d.min_ttc_s) and not d.alarm
+    few = make_window(np.array([[0.0, 0.0, 3.0]]), c, R, bg=False)
+    d = ttc_for_window(few)
+    assert d.reason.startswith("sba:") and np.isnan(d.min_ttc_s)
+    d = ttc_for_window(few, DecisionConfig(use_sba=False))
+    assert d.reason is None and d.min_ttc_s == pytest.approx(3.0 - c[-1, 2])
+    ex = np.zeros(win.n_tracks, bool)
+    ex[0] = True
+    d = ttc_for_window(win, exclude=ex)
+    assert d.status[0] == Status.GROUND and d.min_ttc_s == np.inf
+
+
+def test_keypoint_status_maps_track_ids():
+    frame = TrackFrame(
+        ts_us=0, frame_index=0, track_ids=np.array([7, 3, 9]),
+        status=np.array([Status.IN_BA, Status.NEW, Status.IN_BA], np.int8),
+        in_ba=np.array([True, False, True]),
+    )  # fmt: skip
+    c, R = forward(1.0)
+    win = make_window(np.array([[0.0, 0.0, 3.0]]), c, R, bg=False)
+    d = ttc_for_window(win, DecisionConfig(use_sba=False))
+    d.track_ids = np.array([9])
+    np.testing.assert_array_equal(keypoint_status(frame, d), [Status.IN_BA, Status.NEW, Status.MIN_TTC])
+
+
+def test_presets():
+    p, dflt = preset("paper"), preset("default")
+    assert p.decision.lifting == "static-landmark" and dflt.decision.lifting == "per-observation"
+    assert p.tracking.window == dflt.tracking.window == 5 and p.tracking.depth_cap_m == 20.0
+    with pytest.raises(ValueError, match="unknown back-end preset"):
+        preset("fast")
+    with pytest.raises(ValueError, match="lifting"):
+        DecisionConfig(lifting="landmark")
+
+
+# ----------------------------------------------------------------------------- properties
+scene = st.tuples(
+    st.integers(0, 10_000),  # seed
+    st.floats(0.3, 2.0),  # camera speed m/s
+    st.floats(-0.5, 0.5),  # yaw rate rad/s
+)
+
+
+def random_window(seed, speed, yaw, dt_us=DT_US):
+    rng = np.random.default_rng(seed)
+    t = np.arange(W) * DT_US * 1e-6  # positions fixed; dt_us only relabels the timestamps
+    c = np.stack([0.1 * speed * t, np.zeros(W), speed * t], 1)
+    R = Rotation.from_rotvec(np.outer(yaw * t, [0, 1, 0])).as_matrix()
+    pts = rng.uniform([-2, -1, 1.5], [2, 1, 6], (6, 3))
+    return make_window(pts, c, R, ts_us=np.arange(W) * dt_us)
+
+
+@settings(max_examples=10, deadline=None)
+@given(scene)
+def test_property_doubling_speed_halves_ttc(params):
+    w1 = random_window(*params, dt_us=DT_US)
+    w2 = random_window(*params, dt_us=DT_US // 2)  # same positions in half the time = double speed
+    d1, d2 = ttc_for_window(w1), ttc_for_window(w2)
+    fin = np.isfinite(d1.ttc_s)
+    assert fin.any()
+    np.testing.assert_allclose(d2.ttc_s[fin], d1.ttc_s[fin] / 2, rtol=1e-6)
+    assert np.all(~np.isfinite(d2.ttc_s[~fin]))
+
+
+@settings(max_examples=10, deadline=None)
+@given(scene)
+def test_property_reversing_time_makes_approaching_points_recede(params):
+    win = random_window(*params)
+    d = ttc_for_window(win)
+    rev = dataclasses.replace(
+        win, points_cam=win.points_cam[:, ::-1].copy(), depth_m=win.depth_m[:, ::-1].copy()
+    )
+    dr = ttc_for_window(rev)
+    approaching = np.isfinite(d.ttc_s)
+    assert approaching.any()
+    assert np.all(dr.ttc_s[approaching] == np.inf)
+
+
+@settings(max_examples=10, deadline=None)
+@given(scene, st.integers(0, 10_000), st.sampled_from(["per-observation", "static-landmark"]))
+def test_property_invariant_to_rigid_change_of_world_frame(params, gseed, lifting):
+    win = random_window(*params)
+    conf = DecisionConfig(lifting=lifting)
+    d = ttc_for_window(win, conf)
+    sba = d.sba
+    G = Rotation.random(random_state=gseed).as_matrix()
+    g = np.random.default_rng(gseed).normal(0, 10, 3)
+    moved = dataclasses.replace(sba, R=G[None] @ sba.R, t=sba.t @ G.T + g, landmarks=sba.landmarks @ G.T + g)
+    d2 = ttc_for_window(win, conf, sba_result=moved)
+    np.testing.assert_allclose(d2.ttc_s, d.ttc_s, rtol=1e-9)
+    np.testing.assert_allclose(d2.cpa, d.cpa, atol=1e-9)
+    np.testing.assert_array_equal(d2.status, d.status)
