@@ -4,7 +4,10 @@ Each run generates the ``forest`` preset (RGB + stereo pair + event-camera truth
 at 10 Hz, truth file) for a short duration, at the default scale 0.25 (320×200) and at 0.5 (640×400), and
 reports the median over repeats. Usage::
 
-    python benchmarks/bench_synthetic.py [--duration 2.0] [--repeats 3] [--scales 0.25 0.5]
+    python benchmarks/bench_synthetic.py [--duration 2.0] [--repeats 3] [--scales 0.25 0.5] [--workers 0]
+
+CPU time (summed over the render threads) is printed beside the wall time: on a shared machine it is the
+more stable figure.
 """
 
 from __future__ import annotations
@@ -20,17 +23,19 @@ from pathlib import Path
 from ttclab import synthetic
 
 
-def bench(scale: float, duration_s: float, repeats: int, preset: str) -> tuple[float, int]:
-    """Median wall-clock ms per frame over ``repeats`` generations, and the frame count."""
-    conf = synthetic.preset_config(preset, resolution_scale=scale, duration_s=duration_s, progress=False)
-    times = []
+def bench(scale: float, duration_s: float, repeats: int, preset: str, workers: int):
+    """Median wall-clock and CPU (all threads) ms per frame over ``repeats`` generations, frame count."""
+    conf = synthetic.preset_config(preset, resolution_scale=scale, duration_s=duration_s, progress=False,
+                                   workers=workers)
+    wall, cpu = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             synthetic.main(conf, Path(tmp) / f"run{r}")
-            times.append(time.perf_counter() - t0)
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
     n = int(round(duration_s * conf.fps))
-    return 1e3 * statistics.median(times) / n, n
+    return 1e3 * statistics.median(wall) / n, 1e3 * statistics.median(cpu) / n, n
 
 
 def main() -> None:
@@ -39,16 +44,20 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scales", type=float, nargs="+", default=[0.25, 0.5])
     ap.add_argument("--preset", default="forest", choices=sorted(synthetic.PRESETS))
+    ap.add_argument("--workers", type=int, default=0, help="render threads (0 = automatic)")
     args = ap.parse_args()
     print(f"machine: {platform.platform()} | {platform.processor() or platform.machine()} | "
           f"cpu_count={os.cpu_count()} | python {platform.python_version()}")
-    print(f"preset={args.preset} duration={args.duration}s repeats={args.repeats} (median)")
+    print(f"preset={args.preset} duration={args.duration}s repeats={args.repeats} (median) "
+          f"workers={args.workers or 'auto'}; load average {os.getloadavg()[0]:.1f} "
+          "(other jobs inflate the wall time)")
     default_n = int(round(synthetic.preset_config(args.preset).duration_s * 25))
-    print(f"{'scale':>6} {'RGB size':>10} {'frames':>7} {'ms/frame':>9} {'full preset (s)':>16}")
+    print(f"{'scale':>6} {'RGB size':>10} {'frames':>7} {'wall ms/frame':>14} {'CPU ms/frame':>13} "
+          f"{'full preset wall (s)':>21}")
     for s in args.scales:
-        ms, n = bench(s, args.duration, args.repeats, args.preset)
+        ms, cpu, n = bench(s, args.duration, args.repeats, args.preset, args.workers)
         w, h = round(1280 * s), round(800 * s)
-        print(f"{s:>6.3g} {f'{w}x{h}':>10} {n:>7d} {ms:>9.1f} {ms * default_n / 1e3:>16.1f}")
+        print(f"{s:>6.3g} {f'{w}x{h}':>10} {n:>7d} {ms:>14.1f} {cpu:>13.1f} {ms * default_n / 1e3:>21.1f}")
 
 
 if __name__ == "__main__":

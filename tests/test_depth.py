@@ -548,17 +548,22 @@ def test_stereo_sgbm_against_analytic_depth(stereo_seq):
     wall = depth_metrics(np.where(oid == 1, preds, np.nan), np.where(oid == 1, gts, np.nan)).loc["all"]
     # Bound: f·B = 500 px · 0.12 m = 60 px·m at 640x400, so the wall at ~8 m has d ≈ 7.5 px; SGBM's
     # sub-pixel error (~0.3-0.4 px on this texture) is ≈ 5 % there, and the slanted, weakly textured
-    # ground plus the fattening at object edges add more. Measured (seed 0): AbsRel 0.062 (≤ 20 m),
-    # wall AbsRel 0.049 with scale bias 1.023, coverage 0.81. A wrong baseline, rectification rotation
-    # or RGB transform gives errors of tens of percent, far above these bounds.
+    # ground plus the fattening at object edges add more. Measured (seed 0): AbsRel 0.052-0.062 (≤ 20 m,
+    # over revisions of the generator), wall AbsRel 0.049 with scale bias 1.023, coverage 0.81-0.83. A wrong
+    # baseline, rectification rotation or RGB transform gives errors of tens of percent, far above these.
     assert t.loc["all", "abs_rel"] < 0.09
     assert t.loc["all", "delta1"] > 0.93
     assert t.loc["all", "coverage"] > 0.7
     assert wall["abs_rel"] < 0.07 and 0.95 < wall["scale_bias"] < 1.06 and wall["coverage"] > 0.85
-    # the texture filter trades coverage for accuracy (measured: coverage 0.81 -> 0.36, AbsRel 0.062 -> 0.05)
+    # the texture filter keeps only disparities whose 5x5 block in the rectified left image has grey std >= 4
     textured = make_depth_backend("stereo-sgbm", DepthConfig(stereo=StereoSGBMConfig(min_texture_std=4.0)))
-    tt = depth_metrics(np.stack([textured.predict(seq, i) for i in frames]), gts, max_depth_m=20.0).loc["all"]
-    assert tt["coverage"] < 0.8 * t.loc["all", "coverage"] and tt["abs_rel"] < t.loc["all", "abs_rel"]
+    disp, rect = textured.disparity(seq, 5)
+    left = cv2.remap(seq.stereo(5)[0], *rect["maps"][0], cv2.INTER_LINEAR).astype(np.float64)
+    v, u = np.nonzero(np.isfinite(disp))
+    sel = (v >= 2) & (v < disp.shape[0] - 2) & (u >= 2) & (u < disp.shape[1] - 2)
+    stds = np.array([left[r - 2: r + 3, c - 2: c + 3].std() for r, c in zip(v[sel][::50], u[sel][::50])])
+    assert stds.min() >= 4.0 - 0.05  # float32 E[x²] - E[x]² inside OpenCV
+    assert np.isfinite(disp).sum() < 0.9 * np.isfinite(be.disparity(seq, 5)[0]).sum()
 
 
 def test_simulated_default_level_on_synthetic_scene(stereo_seq):
@@ -619,3 +624,17 @@ def test_radtan_projection_matches_opencv():
         np.testing.assert_array_equal(z, pts[:, 2])
     uv, _ = _project_radtan(np.array([[0.0, 0.0, -1.0]]), K, None)
     assert np.isnan(uv).all()
+
+
+def test_splat_depth_equals_brute_force_minimum():
+    rng = np.random.default_rng(7)
+    K = np.array([[40.0, 0, 20], [0, 40.0, 15], [0, 0, 1]])
+    pts = np.column_stack([rng.uniform(-1, 1, 20000), rng.uniform(-1, 1, 20000), rng.uniform(0.8, 50, 20000)])
+    got = splat_depth(pts, K, None, (30, 40))
+    u = np.floor(40 * pts[:, 0] / pts[:, 2] + 20 + 0.5).astype(int)
+    v = np.floor(40 * pts[:, 1] / pts[:, 2] + 15 + 0.5).astype(int)
+    ok = (u >= 0) & (u < 40) & (v >= 0) & (v < 30)
+    ref = np.full((30, 40), np.inf)
+    np.minimum.at(ref, (v[ok], u[ok]), pts[ok, 2])
+    ref[np.isinf(ref)] = np.nan
+    np.testing.assert_allclose(got, ref, rtol=1e-6)

@@ -22,6 +22,7 @@ from ttclab.features import (
     make_frontend,
     match_coverage,
     match_to_history,
+    refine_lk,
     refine_subpixel,
     sequence_statistics,
     track_lengths,
@@ -77,6 +78,7 @@ def tum_frames(tum_dir):
 #   orb 1.31/1.79, 0.994/0.996; sift 0.90/1.56, 0.967/0.949; xfeat 1.79/2.16, 0.963/0.955;
 #   aliked 1.13/1.63, 0.984/0.968. The ground truth itself (depth/RGB time offset, mocap) has a ~1 px
 #   floor. Thresholds below leave a margin of about 1 px and 7 points of inlier share.
+#   LK-refined medians 0->1: orb 1.02, sift 0.70, xfeat 1.35, aliked 0.99 (all lower than raw by >= 0.14).
 GT_LIMITS = {
     "orb": (3.0, 0.90),
     "sift": (2.6, 0.88),
@@ -110,6 +112,14 @@ def test_matches_agree_with_tum_ground_truth(name, tum_frames):
         assert len(e) > 0.6 * len(m)  # most matched keypoints have a Kinect depth
         assert np.median(e) < max_med, f"{name} 0->{k}: median GT error {np.median(e):.2f} px"
         assert np.mean(e < 5.0) > min_in5, f"{name} 0->{k}: only {np.mean(e < 5):.3f} within 5 px"
+        # Lucas-Kanade refined positions (FeatureConfig.lk_refine, on by default) do at least as well
+        assert m.keypoints1 is not None and m.keypoints1.shape == (len(m), 2)
+        e_lk = _gt_errors(feats[0].keypoints[m.pairs[:, 0]], m.keypoints1, depth[0], T[0], T[k])
+        assert np.median(e_lk) < max_med and np.mean(e_lk < 5.0) > min_in5
+        if k == 1:
+            assert np.median(e_lk) < np.median(e) - 0.05, (
+                f"{name}: LK {np.median(e_lk):.2f} vs {np.median(e):.2f}"
+            )
 
 
 def test_random_pairs_fail_ground_truth_check(tum_frames):
@@ -516,3 +526,42 @@ def test_load_frames_from_sequence(tum_dir):
     assert len(full) == 2
     with pytest.raises(FeatureError, match="need 2"):
         load_frames(seq, start=len(seq) - 1, n_frames=5)
+
+
+def _textured(h: int, w: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = cv2.GaussianBlur(rng.uniform(0, 255, (h, w)).astype(np.float32), (0, 0), 2.0)
+    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+
+
+def test_refine_lk_recovers_known_subpixel_shift():
+    g0 = _textured(120, 160)
+    shift = np.array([0.3, -0.6])
+    g1 = cv2.warpAffine(
+        g0, np.float32([[1, 0, shift[0]], [0, 1, shift[1]]]), (160, 120), flags=cv2.INTER_CUBIC
+    )
+    kp0 = (
+        np.stack(np.meshgrid(np.arange(30, 131, 20), np.arange(30, 91, 20)), -1).reshape(-1, 2).astype(float)
+    )
+    kp1 = np.round(kp0 + shift)  # what a grid-snapped detector reports
+    ref = refine_lk(g0, g1, kp0, kp1)
+    np.testing.assert_allclose(ref, kp0 + shift, atol=0.05)
+    assert np.abs(kp1 - (kp0 + shift)).max() > 0.3  # the snapped positions were off
+    # a flat image gives LK nothing to lock onto: positions stay at the matched keypoints
+    flat = np.full((120, 160), 90, np.uint8)
+    np.testing.assert_allclose(refine_lk(flat, flat, kp0, kp1 + 0.0), kp1, atol=1e-6)
+
+
+def test_match_to_history_moves_current_keypoints_with_lk():
+    g0 = _textured(120, 160, seed=1)
+    g1 = cv2.warpAffine(g0, np.float32([[1, 0, 0.4], [0, 1, 0.25]]), (160, 120), flags=cv2.INTER_CUBIC)
+    kp = np.array([[40.0, 40.0], [80.0, 60.0], [120.0, 80.0]], np.float32)
+    f0 = Features(kp.copy(), np.eye(3, dtype=np.float32), np.ones(3, np.float32), (160, 120), gray=g0)
+    f1 = Features(kp.copy(), np.eye(3, dtype=np.float32), np.ones(3, np.float32), (160, 120), gray=g1)
+    fe = make_frontend("sift", FeatureConfig(lk_refine=True, cross_check=True, ratio=0.9))
+    out = match_to_history(fe, [f0], f1)
+    np.testing.assert_array_equal(out[1], [[0, 0], [1, 1], [2, 2]])
+    np.testing.assert_allclose(f1.keypoints, kp + [0.4, 0.25], atol=0.05)
+    f1.gray = None
+    with pytest.raises(FeatureError, match="lk_refine needs Features.gray"):
+        fe.match(f0, f1)

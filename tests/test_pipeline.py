@@ -12,8 +12,8 @@ from ttclab import evaluate, pipeline
 from ttclab.__main__ import main as cli
 from ttclab.pipeline import PipelineConfig
 
-# A fast wall approach: 2 m/s from 8 m, stopping 0.5 m before the wall (~160 frames at 320x200).
-WALL = {"speed_mps": 2.0}
+# A fast wall approach: 2 m/s from 8 m, stopping 0.5 m before the wall (~137 frames at 320x200).
+WALL = {"speed_mps": 2.0, "duration_s": 5.5}
 
 
 @pytest.fixture(scope="module")

@@ -190,3 +190,29 @@ def test_local_solver_noise_free_from_umeyama():
     assert loc.method == "local" and loc.certificate is None
     np.testing.assert_allclose(loc.R, gt["R"], atol=1e-6)
     np.testing.assert_allclose(loc.s, gt["s"], atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", [0, 22])
+def test_rank_staircase_and_non_tight_relaxation_against_cvxpy(seed):
+    """Extreme noise (50 %, 8 tracks, large rotations): the staircase climbs to rank 4. Seed 22: the
+    rank-3 refinement of the rank-4 SDP solution reaches the bound (certified); seed 0: the relaxation is
+    not tight — reported as not certified, with the SDP bound below the returned cost."""
+    from ttclab.sba import synthetic_window
+
+    q, m, _ = synthetic_window(
+        8, 4, noise_rel=0.5, seed=seed, rot_sigma_rad=2.0, trans_sigma_m=2, missing=0.3
+    )
+    conf = SBAConfig(robust_max_rounds=0, min_tracks=4)
+    res = solve_window(q, m, conf)
+    assert res.ok and res.rank == 4
+    Q = build_reduced_problem(np.where(m[..., None], q, 0), observation_weights(q, m, conf.weights)).Q
+    ref = _sdp_optimum(Q, 4)
+    assert res.certificate.sdp_bound == pytest.approx(ref, rel=1e-4)
+    if seed == 22:
+        assert res.certified and res.cost == pytest.approx(ref, rel=1e-4)
+    else:
+        assert not res.certified and res.cost > ref * (1 + 1e-3)
+        assert res.certificate.suboptimality == pytest.approx(res.cost - res.certificate.sdp_bound, rel=1e-6)
+    # never worse than a local solver on the same cost
+    for init in ("identity", "umeyama"):
+        assert res.cost <= solve_window_local(q, m, conf, init=init).cost * (1 + 1e-7) + 1e-12

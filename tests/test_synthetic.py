@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import cv2
@@ -84,6 +85,11 @@ def test_layout_dtypes_shapes(forest):
         assert 0.01 < np.linalg.norm(T_rgb[:3, 3]) < 0.2
         assert 0.3 < np.degrees(Rotation.from_matrix(T_rgb[:3, :3]).magnitude()) < 3.0
         assert f["/ovc/imu/accel"].shape[1] == 3 and f["/ovc/imu/ts"].dtype == np.int64
+        # standing still for the first 0.6 s: the IMU measures gravity only (specific force up, 1 g)
+        its, acc, omg = f["/ovc/imu/ts"][:], f["/ovc/imu/accel"][:], f["/ovc/imu/omega"][:]
+        still = its < ts[0] + 500_000
+        np.testing.assert_allclose(np.linalg.norm(acc[still], axis=1), 9.81, atol=1e-6)
+        np.testing.assert_allclose(omg[still], 0.0, atol=1e-9)
     with h5py.File(fs["depth_gt"]) as f:
         d = f["/depth/prophesee/left"]
         M = d.shape[0]
@@ -144,8 +150,9 @@ def test_bgr_order_on_the_sky(make_scene):
 
 
 def test_deterministic(make_scene, tmp_path):
-    conf = synthetic.preset_config("crossing-pedestrian", seed=3, duration_s=0.2, **SMALL)
-    a, b = synthetic.main(conf, tmp_path / "a"), synthetic.main(conf, tmp_path / "b")
+    conf = synthetic.preset_config("crossing-pedestrian", seed=3, duration_s=0.4, workers=1, **SMALL)
+    threaded = dataclasses.replace(conf, workers=2)  # frames rendered by two threads, out of order
+    a, b = synthetic.main(conf, tmp_path / "a"), synthetic.main(threaded, tmp_path / "b")
     fa, fb = _files(a), _files(b)
     for k, keys in (("data", ["/ovc/rgb/data", "/ovc/left/data", "/ovc/right/data", "/ovc/ts"]),
                     ("depth_gt", ["/depth/prophesee/left", "/Cn_T_C0"]),
@@ -246,9 +253,25 @@ def test_poses_consistent_with_rig(forest):
     assert np.degrees(dR.magnitude()).max() < 0.05
 
 
+def test_velocities_match_positions(make_scene):
+    """Camera and object velocities are the time derivatives of the written positions."""
+    folder = make_scene("crossing-pedestrian", duration_s=1.2, resolution_scale=0.0625, progress=False)
+    with h5py.File(_files(folder)["truth"]) as t:
+        ts = t["/camera/ts_us"][:] / 1e6
+        c, v = t["/camera/W_T_rgb"][:, :3, 3], t["/camera/velocity_w"][:]
+        pos, vel = t["/objects/position_w"][:], t["/objects/velocity_w"][:]
+        moving = t["/objects/moving"][:]
+    central = (c[2:] - c[:-2]) / (ts[2:] - ts[:-2])[:, None]
+    np.testing.assert_allclose(central, v[1:-1], atol=0.02)  # gait curvature over ±40 ms
+    assert moving.sum() == 3 and not moving[3:].any()  # three pedestrians, static trees
+    fwd = (pos[1:] - pos[:-1]) / (ts[1:] - ts[:-1])[:, None, None]
+    np.testing.assert_allclose(fwd, vel[:-1], atol=1e-9)  # straight-line walks inside this window
+    assert np.all(vel[:, ~moving] == 0)
+
+
 def test_textures_are_trackable(make_scene):
     """ORB finds many corners at 320x200, and their matches follow the true (world-fixed) surface motion."""
-    folder = make_scene("forest", duration_s=2.0, resolution_scale=0.25, progress=False, noise=1.0)
+    folder = make_scene("forest", duration_s=1.7, resolution_scale=0.25, progress=False, noise=1.0)
     fs = _files(folder)
     with h5py.File(fs["data"]) as f, h5py.File(fs["truth"]) as t:
         i = 40
@@ -331,3 +354,18 @@ def test_round_trip_through_data(forest):
     got = seq.world_T_cam(2)
     assert np.abs(got[:3, 3] - expected[:3, 3]).max() < 2e-3
     assert seq.truth is not None and np.array_equal(seq.truth.object_id(2).shape, (100, 160))
+
+
+def test_motion_blur_and_noise_options(make_scene, tmp_path):
+    base = dict(duration_s=1.2, resolution_scale=0.0625, progress=False, noise=0.0, blur_samples=3)
+    sharp = synthetic.main(synthetic.preset_config("forest", **base), tmp_path / "sharp")
+    blurred = synthetic.main(synthetic.preset_config("forest", blur=0.04, **base), tmp_path / "blur")
+    with h5py.File(_files(sharp)["data"]) as a, h5py.File(_files(blurred)["data"]) as b:
+        sa, sb = a["/ovc/rgb/data"][29].astype(float), b["/ovc/rgb/data"][29].astype(float)  # walking
+        st_a, st_b = a["/ovc/rgb/data"][3], b["/ovc/rgb/data"][3]  # standing: blur changes nothing
+    assert np.array_equal(st_a, st_b)
+    assert np.abs(sa - sb).mean() > 0.2
+    # blur is a local average: less high-frequency energy, the same mean brightness
+    lap = lambda x: np.abs(cv2.Laplacian(x.mean(axis=2), cv2.CV_64F)).mean()  # noqa: E731
+    assert lap(sb) < lap(sa)
+    assert abs(sa.mean() - sb.mean()) < 1.0

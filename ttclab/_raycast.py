@@ -283,7 +283,7 @@ def value_noise(u: np.ndarray, v: np.ndarray, seed: int, period_u: int | None = 
     v = np.asarray(v, np.float64).ravel()
     n = len(u)
     if n == 0:
-        return np.zeros(0)
+        return np.zeros(0, np.float32)
     k, su, sv = _seed_params(seed)
     tile = _TILES[k]
     pu = _TILE
@@ -298,7 +298,7 @@ def value_noise(u: np.ndarray, v: np.ndarray, seed: int, period_u: int | None = 
     my[:n] = _wrap(v + sv, _TILE)
     out = cv2.remap(tile, mx.reshape(rows, _ROW), my.reshape(rows, _ROW), cv2.INTER_CUBIC,
                     borderMode=cv2.BORDER_WRAP)
-    return out.ravel()[:n].astype(np.float64)
+    return out.ravel()[:n]  # float32: plenty for a texture
 
 
 def fbm(
@@ -323,13 +323,13 @@ def fbm(
         gain: amplitude ratio between octaves.
         period_u: base-octave period in u (cells; doubles with each octave), for seamless cylinders.
     """
-    total = np.zeros(len(u))
+    total = np.zeros(len(u), np.float32)
     norm = 0.0
     amp = 1.0
-    ffp = np.asarray(freq_m) * footprint_m
+    ffp = (np.asarray(freq_m) * footprint_m).astype(np.float32)
     for o in range(octaves):
         s = 2.0**o
-        w = np.clip(2.0 - 4.0 * s * ffp, 0.0, 1.0)
+        w = np.clip(np.float32(2.0) - np.float32(4.0 * s) * ffp, 0.0, 1.0)
         live = w > 0
         if live.all():
             n = value_noise(u * s, v * s, seed * 131 + o, period_u and period_u * int(s))
@@ -346,17 +346,19 @@ def fbm(
 
 
 def _smoothstep(e0: float, e1: float, x: np.ndarray) -> np.ndarray:
-    t = np.clip((x - e0) / (e1 - e0), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    t = np.clip((x - np.float32(e0)) * np.float32(1.0 / (e1 - e0)), 0.0, 1.0)
+    return t * t * (np.float32(3.0) - np.float32(2.0) * t)
 
 
 def _mix(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
-    return a + (b - a) * t[..., None]
+    """a + (b − a)·t in place on ``a`` (n, 3); ``b`` a colour (3,) or (n, 3)."""
+    a += (b - a) * t[:, None]
+    return a
 
 
 def _fade(freq_m, fp: np.ndarray) -> np.ndarray:
     """Weight of a feature of spatial frequency ``freq_m`` (1/m) at pixel footprint ``fp`` (m)."""
-    return np.clip(2.0 - 4.0 * np.asarray(freq_m) * fp, 0.0, 1.0)
+    return np.clip(2.0 - 4.0 * np.asarray(freq_m) * fp, 0.0, 1.0).astype(np.float32)
 
 
 # ---------------------------------------------------------------------------------------- materials
@@ -365,20 +367,20 @@ def ground_albedo(x: np.ndarray, y: np.ndarray, fp: np.ndarray, seed: int) -> np
     patch = fbm(x * 0.12, y * 0.12, seed + 1, 3, 0.12, fp)
     detail = fbm(x * 1.5, y * 1.5, seed + 2, 4, 1.5, fp)
     m = _smoothstep(0.42, 0.58, patch)
-    dirt = np.array([0.46, 0.37, 0.26])
-    grass = np.array([0.30, 0.40, 0.17])
+    dirt = np.array([0.46, 0.37, 0.26], np.float32)
+    grass = np.array([0.30, 0.40, 0.17], np.float32)
     col = dirt + (grass - dirt) * m[:, None]
-    col = col * (1.0 + 1.1 * (detail - 0.5))[:, None]
+    col *= (1.0 + 1.1 * (detail - 0.5))[:, None]
     # sharp-edged litter, leaves and pebbles at three scales (corners for detectors), faded below a pixel
     lit = value_noise(x * 2.5, y * 2.5, seed + 5)
     litter = _smoothstep(0.25, 0.23, lit) * _fade(2.5, fp)
-    col = _mix(col, np.broadcast_to(np.array([0.20, 0.15, 0.09]), col.shape), litter)
+    col = _mix(col, np.array([0.20, 0.15, 0.09], np.float32), litter)
     lv = value_noise(x * 6.0, y * 6.0, seed + 4)
     leaf = _smoothstep(0.19, 0.17, lv) * _fade(6.0, fp)
-    col = _mix(col, np.broadcast_to(np.array([0.55, 0.42, 0.15]), col.shape), leaf)
+    col = _mix(col, np.array([0.55, 0.42, 0.15], np.float32), leaf)
     s = value_noise(x * 12.0, y * 12.0, seed + 3)
     stone = _smoothstep(0.80, 0.82, s) * _fade(12.0, fp)
-    return _mix(col, np.broadcast_to(np.array([0.78, 0.76, 0.70]), col.shape), stone)
+    return _mix(col, np.array([0.78, 0.76, 0.70], np.float32), stone)
 
 
 def bark_albedo(
@@ -433,7 +435,7 @@ def wall_albedo(u: np.ndarray, z: np.ndarray, fp: np.ndarray, off: np.ndarray) -
     # fade the brick pattern to its mean colour when bricks shrink below a few pixels
     far = _smoothstep(0.05, 0.15, fp)
     mean = base * 0.85 + mort * 0.15
-    return _mix(_mix(brick, np.broadcast_to(mort, brick.shape), m), np.broadcast_to(mean, brick.shape), far)
+    return _mix(_mix(brick, mort, m), mean, far)
 
 
 def pedestrian_albedo(

@@ -419,7 +419,10 @@ def splat_depth(
     z = z[ok]
     if len(flat) == 0:
         return out.reshape(h, w)
-    order = np.lexsort((z, flat))  # by pixel, then by depth: the first of each pixel run is the nearest
+    # one sort key: pixel index + depth as a fraction in [0, 1) -> by pixel, then by depth; the first of
+    # each pixel run is the nearest point (several times faster than lexsort on two keys)
+    key = flat.astype(np.float64) + z / (float(z.max()) * (1 + 1e-9) + 1e-300)
+    order = np.argsort(key)
     flat, z = flat[order], z[order]
     first = np.ones(len(flat), dtype=bool)
     first[1:] = flat[1:] != flat[:-1]

@@ -310,9 +310,9 @@ def _points_from_depth(conf: LabelConfig, seq, i: int) -> FramePoints | None:
         c_dot_w = (W_T_plus[:3, 3] - W_T_minus[:3, 3]) / dt_s
         v = -(W_T_now[:3, :3].T @ c_dot_w)  # v = −R_nᵀ ċ_n, the same for every static point
     else:  # paper-literal: d/dt of the point's coordinates in the moving camera (includes −ω × p)
-        p_plus = transform_points(np.linalg.inv(W_T_plus) @ W_T_now, pts)
-        p_minus = transform_points(np.linalg.inv(W_T_minus) @ W_T_now, pts)
-        v = (p_plus - p_minus) / dt_s
+        # p(t ± h) = inv(W_T(t ± h)) W_T(t) p is affine in p, so is the difference quotient: one map
+        D = (np.linalg.inv(W_T_plus) @ W_T_now - np.linalg.inv(W_T_minus) @ W_T_now) / dt_s
+        v = transform_points(D, pts)
     plane = ground_plane_for_frame(conf.ground, pts, seq.K, seq.image_size, seq.truth, W_T_now)
     keep = _in_rgb_image(seq, pts) if conf.rgb_fov_only else None
     return FramePoints(ts, pts, np.broadcast_to(v, pts.shape), plane, keep)

@@ -49,7 +49,6 @@ import pandas as pd
 import yaml
 from tqdm.auto import tqdm
 
-from ttclab import __version__ as _ttclab_version
 from ttclab.depth import CacheConfig, DepthConfig, make_depth_backend
 from ttclab.features import FeatureConfig, Features, make_frontend, match_to_history
 from ttclab.ground import GroundConfig, fit_ground_plane, is_ground, lower_image_mask
@@ -73,6 +72,16 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+
+def _ttclab_version() -> str:
+    # importlib.metadata, not ``ttclab.__version__``: the editable install may expose ttclab as a namespace
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ttclab")
+    except PackageNotFoundError:
+        return "unknown"
 
 FRAME_COLUMNS = [
     "frame", "ts_us", "min_ttc_s", "alarm", "primitive_x", "primitive_z", "chosen_track", "n_keypoints",
@@ -215,7 +224,7 @@ class PipelineConfig:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"pipeline config {path} does not exist")
-        d = yaml.safe_load(path.read_text()) or {}
+        d = (json.loads(path.read_text()) if path.suffix == ".json" else yaml.safe_load(path.read_text())) or {}
         if not isinstance(d, dict):
             raise ValueError(f"{path}: expected a mapping of PipelineConfig fields, got {type(d).__name__}")
         preset = d.pop("preset", None)
@@ -285,6 +294,11 @@ def _build(cls, d: dict, where: str):
             kwargs[k] = _build(type(default), v, f"{where}.{k}")
         elif isinstance(t, type) and dataclasses.is_dataclass(t) and isinstance(v, dict):
             kwargs[k] = _build(t, v, f"{where}.{k}")
+        elif isinstance(v, str) and isinstance(default, float) and not isinstance(default, bool):
+            try:  # YAML 1.1 reads "1e-7" (no dot) as a string
+                kwargs[k] = float(v)
+            except ValueError as e:
+                raise ValueError(f"{where}.{k}: expected a number, got {v!r}") from e
         elif isinstance(v, list) and (isinstance(default, tuple) or "tuple" in str(t)):
             kwargs[k] = tuple(tuple(x) if isinstance(x, list) else x for x in v)
         else:
@@ -400,14 +414,20 @@ class FeatureCache:
         if not path.is_file():
             return None
         with np.load(path) as z:
-            return Features(z["keypoints"], z["descriptors"], z["scores"], tuple(int(v) for v in z["image_size"]))
+            extra = {k[6:]: z[k] for k in z.files if k.startswith("extra_")}
+            return Features(z["keypoints"], z["descriptors"], z["scores"], tuple(int(v) for v in z["image_size"]),
+                            extra=extra, gray=z["gray"] if "gray" in z.files else None)
 
     def put(self, ts_us: int, f: Features) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
         path = self.folder / f"{int(ts_us)}.npz"
         tmp = self.folder / f"{int(ts_us)}.tmp.npz"
-        np.savez(tmp, keypoints=f.keypoints, descriptors=f.descriptors, scores=f.scores,
-                 image_size=np.asarray(f.image_size, np.int64))
+        arrays = {"keypoints": f.keypoints, "descriptors": f.descriptors, "scores": f.scores,
+                  "image_size": np.asarray(f.image_size, np.int64),
+                  **{f"extra_{k}": np.asarray(v) for k, v in (f.extra or {}).items()}}
+        if getattr(f, "gray", None) is not None:
+            arrays["gray"] = f.gray
+        np.savez(tmp, **arrays)
         os.replace(tmp, path)
 
 
@@ -492,6 +512,8 @@ class _Runner:
             ms["detect"] = (time.perf_counter() - t1) * 1e3
             if self.fcache is not None:
                 self.fcache.put(ts, feats)
+            # matching may refine the current keypoints in place (LK): keep the cached detections pristine
+            feats = copy.deepcopy(feats)
         else:
             ms["read"] = (time.perf_counter() - t0) * 1e3
         t = time.perf_counter()
@@ -672,7 +694,7 @@ def main(conf: PipelineConfig, seq_path: str | Path, out_dir: str | Path, *, fra
                 (out / f).unlink(missing_ok=True)
     conf.save(out / "config.yaml")
     meta = {**_seq_meta(seq, seq_path), "config_name": conf.name, "config_digest": digest,
-            "frames_requested": n_total, "status": "running", "frames_done": 0, "ttclab_version": _ttclab_version}
+            "frames_requested": n_total, "status": "running", "frames_done": 0, "ttclab_version": _ttclab_version()}
     _atomic_write_text(meta_path, json.dumps(meta, indent=2))
 
     runner = _Runner(conf, seq)

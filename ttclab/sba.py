@@ -119,7 +119,12 @@ class Certificate:
         lambda_min_rel: λ_min(Z) / λ_max(Q).
         duality_gap: primal cost − dual bound (absolute, cost units).
         duality_gap_rel: the same relative to max(cost, ε) (ε = 3N·1e-12·λ_max(Q), the round-off level).
-        certified: λ_min_rel ≥ −certificate_tol and |gap| ≤ gap_tol · cost + ε.
+        certified: the returned rank-3 solution is globally optimal: the SDP solution is certified
+            (λ_min_rel ≥ −certificate_tol and |gap| ≤ gap_tol · cost + ε) and the rank-3 solution's cost
+            reaches the SDP bound (always true when the staircase stops at rank 3; false when the
+            relaxation is not tight, e.g. at extreme noise: then ``suboptimality`` bounds the loss).
+        sdp_bound: optimum of the SDP relaxation, a lower bound of the cost (NaN if not certified).
+        suboptimality: cost of the returned solution − sdp_bound (≥ 0 up to round-off).
     """
 
     lambda_min: float
@@ -127,6 +132,8 @@ class Certificate:
     duality_gap: float
     duality_gap_rel: float
     certified: bool
+    sdp_bound: float = float("nan")
+    suboptimality: float = float("nan")
 
 
 @dataclass
@@ -655,9 +662,22 @@ def _solve_once(
                 best = Yc
                 break
         Y = best if best is not None else _retract(Yr + 1e-3 * step, N)
+    sdp_certified = bool(certified)
+    bound = f if sdp_certified else float("nan")  # the SDP optimum bounds the original problem below
+    if r > 3:
+        # rounding of a rank > 3 SDP solution, then a rank-3 refinement on the original problem; it is
+        # globally optimal only if it reaches the SDP bound (a tight relaxation)
+        s0, R0 = _round(Y, N)
+        Y3 = _retract((s0[:, None, None] * R0).transpose(0, 2, 1).reshape(3 * N, 3), N)
+        Y, it = _riemannian_tr(obj, Y3, qscale, conf)
+        iters += it
+    f3 = obj.value(Y)
+    eps_f = 1e-12 * qscale * 3 * N
+    subopt = f3 - bound if sdp_certified else float("nan")
+    tight = sdp_certified and subopt <= conf.gap_tol * abs(f3) + eps_f
     cert = Certificate(
         lambda_min=lmin, lambda_min_rel=lmin / qscale, duality_gap=gap, duality_gap_rel=gap_rel,
-        certified=bool(certified),
+        certified=bool(tight), sdp_bound=bound, suboptimality=subopt,
     )  # fmt: skip
     s, R = _round(Y, N)
     Y3 = (s[:, None, None] * R).transpose(0, 2, 1).reshape(3 * N, 3)

@@ -44,6 +44,8 @@ import argparse
 import dataclasses
 import json
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -112,6 +114,8 @@ class SyntheticConfig:
         depth_cap_m: truth filter: points farther than this (z in the RGB camera) are ignored.
         cpa_max_m: truth filter: points whose CPA is farther than this pose no risk.
         progress: show a tqdm progress bar.
+        workers: threads rendering frames in parallel (0 = automatic: one per core, at most 4; 1 = no
+            threads). The arrays written do not depend on it.
     """
 
     preset: str = "forest"
@@ -143,6 +147,7 @@ class SyntheticConfig:
     depth_cap_m: float = GeometryConfig.depth_cap_m
     cpa_max_m: float = GeometryConfig.cpa_max_m
     progress: bool = True
+    workers: int = 0
 
     @property
     def seq_name(self) -> str:
@@ -569,14 +574,70 @@ def _pose_of(traj: Trajectory, t_s, sensor: str) -> np.ndarray:
 
 
 def _to_u8(img: np.ndarray, rng: np.random.Generator | None, noise: float) -> np.ndarray:
-    x = img * 255.0
+    x = img.astype(np.float32) * np.float32(255.0)
     if rng is not None and noise > 0:
-        x = x + rng.normal(0.0, noise, size=x.shape)
+        x += np.float32(noise) * rng.standard_normal(size=x.shape, dtype=np.float32)
     return np.clip(np.rint(x), 0, 255).astype(np.uint8)
 
 
 def _luma(img: np.ndarray) -> np.ndarray:
     return img @ np.array([0.299, 0.587, 0.114])
+
+
+@dataclass
+class _Context:
+    """Everything a frame job needs (read-only, shared by the worker threads)."""
+
+    conf: SyntheticConfig
+    sc: Scenario
+    cams: dict
+    light: Lighting
+    world_seed: int
+    t_s: np.ndarray
+    W_T_rgb: np.ndarray
+    v_cam: np.ndarray
+    sensors: dict
+    pose_t_s: np.ndarray
+    W_T_pl: np.ndarray
+
+    def frame(self, i: int) -> dict:
+        """RGB (BGR u8), stereo (u8), exact RGB depth / ids and per-object truth of RGB frame i."""
+        conf, sc, cams = self.conf, self.sc, self.cams
+        ti = float(self.t_s[i])
+        noise_rng = np.random.default_rng([conf.seed, 3, i])
+        R, c = self.W_T_rgb[i, :3, :3], self.W_T_rgb[i, :3, 3]
+        res = render(cams["rgb"][0], R, c, ti, sc.prims, self.light, self.world_seed)
+        img = _exposure(res.image, cams["rgb"][0], sc.traj, ti, sc.prims, self.light, self.world_seed, conf,
+                        "rgb")
+        out = {"bgr": _to_u8(img[..., ::-1], noise_rng, conf.noise),  # M3ED stores BGR
+               "depth": np.where(np.isfinite(res.depth), res.depth, np.nan).astype(np.float32),
+               "obj": res.obj}
+        for cam in ("left", "right"):
+            T = self.sensors[cam][i]
+            g = render(cams[cam][0], T[:3, :3], T[:3, 3], ti, sc.prims, self.light, self.world_seed)
+            gimg = _exposure(g.image, cams[cam][0], sc.traj, ti, sc.prims, self.light, self.world_seed, conf,
+                             cam)
+            out[cam] = _to_u8(_luma(gimg), noise_rng, conf.noise)[..., None]
+        T = self.sensors["prophesee_left"][i]
+        eres = render(cams["prophesee_left"][0], T[:3, :3], T[:3, 3], ti, sc.prims, None, return_points=True)
+        out["true"], out["static"], out["cpa"] = _object_ttc(eres, sc, ti, R, c, self.v_cam[i], conf)
+        return out
+
+    def depth_gt(self, j: int) -> np.ndarray:
+        """(h, w) f4 z-depth of the left event camera at pose time j; ``inf`` = no return."""
+        cam = self.cams["prophesee_left"][0]
+        T = self.W_T_pl[j]
+        res = render(cam, T[:3, :3], T[:3, 3], float(self.pose_t_s[j]), self.sc.prims, None)
+        d = res.depth
+        rng_m = d * np.linalg.norm(cam.rays, axis=2)
+        d[~(rng_m <= self.conf.lidar_range_m)] = np.inf
+        return d.astype(np.float32)
+
+
+def _n_workers(conf: SyntheticConfig, n_frames: int) -> int:
+    if conf.workers > 0:
+        return conf.workers
+    return 1 if n_frames < 8 else max(1, min(os.cpu_count() or 1, 4))
 
 
 def main(conf: SyntheticConfig, out_dir: Path | str) -> Path:
@@ -614,8 +675,8 @@ def main(conf: SyntheticConfig, out_dir: Path | str) -> Path:
     pose_t_s = (pose_ts_us - conf.t0_us) / 1e6
 
     cams = {n: _camera(n, conf) for n in ("rgb", "left", "right", "prophesee_left")}
-    rgb_cam, (W, H) = cams["rgb"]
-    ev_cam, (We, He) = cams["prophesee_left"]
+    W, H = cams["rgb"][1]
+    We, He = cams["prophesee_left"][1]
 
     # poses: ground-truth frame C0 = left event camera at the first pose time
     W_T_pl = _pose_of(tr, pose_t_s, "prophesee_left")
@@ -623,6 +684,10 @@ def main(conf: SyntheticConfig, out_dir: Path | str) -> Path:
     Cn_T_C0 = np.linalg.inv(W_T_pl) @ W_T_C0
     W_T_L = _pose_of(tr, pose_t_s, "lidar")
     Ln_T_L0 = np.linalg.inv(W_T_L) @ W_T_L[0]
+    W_T_rgb = tr.W_T_rgb(t_s)
+    v_cam = tr.velocity(t_s)
+    sensors = {n: _pose_of(tr, t_s, n) for n in ("left", "right", "prophesee_left")}
+    ctx = _Context(conf, sc, cams, light, world_seed, t_s, W_T_rgb, v_cam, sensors, pose_t_s, W_T_pl)
 
     files = {k: out / f"{name}_{k}.h5" for k in ("data", "depth_gt", "pose_gt", "truth")}
     for p in files.values():
@@ -633,93 +698,92 @@ def main(conf: SyntheticConfig, out_dir: Path | str) -> Path:
         f["Ln_T_L0"] = Ln_T_L0
         f["ts"] = pose_ts_us
 
-    with h5py.File(files["depth_gt"], "w") as f:
-        f["Cn_T_C0"] = Cn_T_C0
-        f["Ln_T_L0"] = Ln_T_L0
-        f["ts"] = pose_ts_us
-        dset = f.create_dataset("depth/prophesee/left", (K_n, He, We), dtype="f4", chunks=(1, He, We),
-                                compression="lzf")
-        for j in tqdm(range(K_n), desc=f"{name} depth_gt", disable=not conf.progress, leave=False):
-            res = render(ev_cam, W_T_pl[j, :3, :3], W_T_pl[j, :3, 3], pose_t_s[j], sc.prims, None)
-            d = res.depth.copy()
-            rng_m = d * np.linalg.norm(ev_cam.rays, axis=2)
-            d[~(rng_m <= conf.lidar_range_m)] = np.inf
-            dset[j] = d.astype(np.float32)
-
-    W_T_rgb = tr.W_T_rgb(t_s)
-    v_cam = tr.velocity(t_s)
     true_s, static_s = np.full((N, O), np.inf), np.full((N, O), np.inf)
     cpa_true = np.full((N, O, 3), np.nan)
     pos = np.zeros((N, O, 3))
     vel = np.zeros((N, O, 3))
-    sensors = {n: _pose_of(tr, t_s, n) for n in ("left", "right", "prophesee_left")}
+    for i, ti in enumerate(t_s):
+        for k, p in enumerate(sc.prims):
+            pos[i, k, :2] = p.center_at(ti)
+            vel[i, k, :2] = p.velocity_at(ti)
 
-    with h5py.File(files["data"], "w") as fd, h5py.File(files["truth"], "w") as ft:
-        ovc = fd.create_group("ovc")
-        ovc["ts"] = ts_us
-        img_kw = dict(dtype="u1", compression="lzf")
-        drgb = ovc.create_dataset("rgb/data", (N, H, W, 3), chunks=(1, H, W, 3), **img_kw)
-        dl = ovc.create_dataset("left/data", (N, H, W, 1), chunks=(1, H, W, 1), **img_kw)
-        dr = ovc.create_dataset("right/data", (N, H, W, 1), chunks=(1, H, W, 1), **img_kw)
-        for cam in ("rgb", "left", "right"):
-            _write_calib(ovc.create_group(f"{cam}/calib"), cams[cam][0].K, cams[cam][0].dist, cams[cam][1],
-                         _pl_T(cam))
-        for cam in ("prophesee_left", "prophesee_right"):
-            K, dist, size = _scaled_calib(cam, conf.resolution_scale, conf.distortion)
-            _write_calib(fd.create_group(cam.replace("_", "/") + "/calib"), K, dist, size, _pl_T(cam))
-        _write_imu(ovc, tr, conf, ts_us)
-        fd.attrs["synthetic"] = True
-        fd.attrs["ttclab_version"] = __version__
+    jobs = [("depth_gt", j) for j in range(K_n)] + [("frame", i) for i in range(N)]
+    workers = _n_workers(conf, N)
+    # Threads, not processes: numpy's array loops and cv2.remap release the GIL, frames are independent
+    # (own noise generator each), and nothing needs pickling or a ``__main__`` guard in user scripts.
+    pool = ThreadPoolExecutor(workers) if workers > 1 else None
+    if pool is not None:
+        results = pool.map(lambda job: getattr(ctx, job[0])(job[1]), jobs)
+    else:
+        results = (getattr(ctx, kind)(i) for kind, i in jobs)
+    try:
+        with h5py.File(files["depth_gt"], "w") as fg, h5py.File(files["data"], "w") as fd, \
+                h5py.File(files["truth"], "w") as ft:
+            fg["Cn_T_C0"] = Cn_T_C0
+            fg["Ln_T_L0"] = Ln_T_L0
+            fg["ts"] = pose_ts_us
+            dg = fg.create_dataset("depth/prophesee/left", (K_n, He, We), dtype="f4", chunks=(1, He, We),
+                                   compression="lzf")
+            ovc = fd.create_group("ovc")
+            ovc["ts"] = ts_us
+            img_kw = dict(dtype="u1", compression="lzf")
+            drgb = ovc.create_dataset("rgb/data", (N, H, W, 3), chunks=(1, H, W, 3), **img_kw)
+            dl = ovc.create_dataset("left/data", (N, H, W, 1), chunks=(1, H, W, 1), **img_kw)
+            dr = ovc.create_dataset("right/data", (N, H, W, 1), chunks=(1, H, W, 1), **img_kw)
+            for cam in ("rgb", "left", "right"):
+                _write_calib(ovc.create_group(f"{cam}/calib"), cams[cam][0].K, cams[cam][0].dist,
+                             cams[cam][1], _pl_T(cam))
+            for cam in ("prophesee_left", "prophesee_right"):
+                K, dist, size = _scaled_calib(cam, conf.resolution_scale, conf.distortion)
+                _write_calib(fd.create_group(cam.replace("_", "/") + "/calib"), K, dist, size, _pl_T(cam))
+            _write_imu(ovc, tr, conf, ts_us)
+            fd.attrs["synthetic"] = True
+            fd.attrs["ttclab_version"] = __version__
 
-        ft.attrs["preset"] = conf.preset
-        ft.attrs["seed"] = int(conf.seed)
-        ft.attrs["config_json"] = conf.to_json()
-        ft.attrs["ttclab_version"] = __version__
-        dd = ft.create_dataset("rgb/depth_m", (N, H, W), dtype="f4", chunks=(1, H, W), compression="lzf")
-        di = ft.create_dataset("rgb/object_id", (N, H, W), dtype="i2", chunks=(1, H, W), compression="lzf")
+            ft.attrs["preset"] = conf.preset
+            ft.attrs["seed"] = int(conf.seed)
+            ft.attrs["config_json"] = conf.to_json()
+            ft.attrs["ttclab_version"] = __version__
+            dd = ft.create_dataset("rgb/depth_m", (N, H, W), dtype="f4", chunks=(1, H, W), compression="lzf")
+            di = ft.create_dataset("rgb/object_id", (N, H, W), dtype="i2", chunks=(1, H, W),
+                                   compression="lzf")
 
-        for i in tqdm(range(N), desc=f"{name} frames", disable=not conf.progress, leave=False):
-            ti = float(t_s[i])
-            noise_rng = np.random.default_rng([conf.seed, 3, i])
-            R, c = W_T_rgb[i, :3, :3], W_T_rgb[i, :3, 3]
-            res = render(rgb_cam, R, c, ti, sc.prims, light, world_seed)
-            img = _exposure(res.image, rgb_cam, tr, ti, sc.prims, light, world_seed, conf, "rgb")
-            drgb[i] = _to_u8(img[..., ::-1], noise_rng, conf.noise)  # M3ED stores BGR
-            dd[i] = np.where(np.isfinite(res.depth), res.depth, np.nan).astype(np.float32)
-            di[i] = res.obj
-            for cam, dset in (("left", dl), ("right", dr)):
-                T = sensors[cam][i]
-                gres = render(cams[cam][0], T[:3, :3], T[:3, 3], ti, sc.prims, light, world_seed)
-                gimg = _exposure(gres.image, cams[cam][0], tr, ti, sc.prims, light, world_seed, conf, cam)
-                dset[i] = _to_u8(_luma(gimg), noise_rng, conf.noise)[..., None]
-            T = sensors["prophesee_left"][i]
-            eres = render(ev_cam, T[:3, :3], T[:3, 3], ti, sc.prims, None, return_points=True)
-            true_s[i], static_s[i], cpa_true[i] = _object_ttc(eres, sc, ti, R, c, v_cam[i], conf)
-            for k, p in enumerate(sc.prims):
-                pos[i, k, :2] = p.center_at(ti)
-                vel[i, k, :2] = p.velocity_at(ti)
+            bar = tqdm(total=len(jobs), desc=f"{name} ({workers} threads)", disable=not conf.progress,
+                       leave=False)
+            for (kind, i), r in zip(jobs, results):
+                if kind == "depth_gt":
+                    dg[i] = r
+                else:
+                    drgb[i], dl[i], dr[i] = r["bgr"], r["left"], r["right"]
+                    dd[i], di[i] = r["depth"], r["obj"]
+                    true_s[i], static_s[i], cpa_true[i] = r["true"], r["static"], r["cpa"]
+                bar.update()
+            bar.close()
 
-        str_dt = h5py.string_dtype()
-        ft.create_dataset("objects/name", data=np.array(sc.names, dtype=object), dtype=str_dt)
-        ft.create_dataset("objects/kind", data=np.array(sc.kinds, dtype=object), dtype=str_dt)
-        ft["objects/radius_m"] = np.array([p.radius_m for p in sc.prims], np.float64).reshape(O)
-        ft["objects/height_m"] = np.array([p.height_m for p in sc.prims], np.float64).reshape(O)
-        ft["objects/half_width_m"] = np.array([p.half_width_m for p in sc.prims], np.float64).reshape(O)
-        ft["objects/yaw_rad"] = np.array([p.yaw_rad for p in sc.prims], np.float64).reshape(O)
-        ft["objects/moving"] = np.array([p.moving for p in sc.prims], bool).reshape(O)
-        ft["objects/position_w"] = pos
-        ft["objects/velocity_w"] = vel
-        ft["camera/W_T_rgb"] = W_T_rgb
-        ft["camera/velocity_w"] = v_cam
-        ft["camera/W_T_C0"] = W_T_C0
-        ft["camera/ts_us"] = ts_us
-        ft["ground/normal_w"] = np.array([0.0, 0.0, 1.0])
-        ft["ground/offset_m"] = np.float64(0.0)
-        ft["ttc/true_s"] = true_s
-        ft["ttc/static_s"] = static_s
-        ft["ttc/cpa_true"] = cpa_true
-        ft["ttc/min_true_s"] = true_s.min(axis=1, initial=np.inf)
-        ft["ttc/min_static_s"] = static_s.min(axis=1, initial=np.inf)
+            str_dt = h5py.string_dtype()
+            ft.create_dataset("objects/name", data=np.array(sc.names, dtype=object), dtype=str_dt)
+            ft.create_dataset("objects/kind", data=np.array(sc.kinds, dtype=object), dtype=str_dt)
+            ft["objects/radius_m"] = np.array([p.radius_m for p in sc.prims], np.float64).reshape(O)
+            ft["objects/height_m"] = np.array([p.height_m for p in sc.prims], np.float64).reshape(O)
+            ft["objects/half_width_m"] = np.array([p.half_width_m for p in sc.prims], np.float64).reshape(O)
+            ft["objects/yaw_rad"] = np.array([p.yaw_rad for p in sc.prims], np.float64).reshape(O)
+            ft["objects/moving"] = np.array([p.moving for p in sc.prims], bool).reshape(O)
+            ft["objects/position_w"] = pos
+            ft["objects/velocity_w"] = vel
+            ft["camera/W_T_rgb"] = W_T_rgb
+            ft["camera/velocity_w"] = v_cam
+            ft["camera/W_T_C0"] = W_T_C0
+            ft["camera/ts_us"] = ts_us
+            ft["ground/normal_w"] = np.array([0.0, 0.0, 1.0])
+            ft["ground/offset_m"] = np.float64(0.0)
+            ft["ttc/true_s"] = true_s
+            ft["ttc/static_s"] = static_s
+            ft["ttc/cpa_true"] = cpa_true
+            ft["ttc/min_true_s"] = true_s.min(axis=1, initial=np.inf)
+            ft["ttc/min_static_s"] = static_s.min(axis=1, initial=np.inf)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     return out
 
 

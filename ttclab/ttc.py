@@ -411,16 +411,14 @@ def track_trajectories(record: dict, track_id: int, world_T_cam: np.ndarray | No
     Args:
         record: one element of ``trace_sequence``'s output.
         track_id: a track of the record's window.
-        world_T_cam: optional (W, 4, 4) true poses of the window frames: the truth is the track's
-            lifted points moved to the world with them, averaged (a static point), and seen from each
-            camera centre in the current camera's axes, R_nᵀ(x − c_k).
+        world_T_cam: optional (W, 4, 4) true poses of the window frames: the truth is the same
+            observations de-rotated with the true rotations, R_nᵀ R_k q_k (valid for moving points too;
+            it isolates the error of the BA's rotations and scales from the depth error).
 
     Returns:
         t_s (W,) times relative to now; raw (W, 3) lifted points in each frame's own camera;
         refined (W, 3) r(t_k) = R_nᵀ R_k s_k q_k (NaN without an SBA estimate); truth (W, 3) or None.
     """
-    from .geometry import relative_positions_from_poses, transform_points
-
     win: TrackWindow = record["window"]
     rows = np.flatnonzero(win.track_ids == track_id)
     if len(rows) == 0:
@@ -435,7 +433,5 @@ def track_trajectories(record: dict, track_id: int, world_T_cam: np.ndarray | No
     truth = None
     if world_T_cam is not None:
         T = np.asarray(world_T_cam, dtype=np.float64)
-        ok = win.mask[j]
-        x = np.mean([transform_points(T[k], raw[k][None])[0] for k in np.flatnonzero(ok)], axis=0)
-        truth = relative_positions_from_poses(x[None], T)[0]
+        truth = relative_trajectories(win.points_cam[j : j + 1], np.ones(len(T)), T[:, :3, :3])[0]
     return dict(t_s=win.t_s, raw=raw, refined=refined, truth=truth)

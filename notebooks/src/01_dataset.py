@@ -162,14 +162,18 @@ labels[labels["positive"]].head(10)""",
         """poses_ok = seq.pose_valid if seq.has_poses else np.zeros(len(seq), bool)
 fig, ax = plt.subplots(figsize=(6, 6))
 c = np.zeros((1, 3))
+# top view in the axes of the first posed RGB camera (x right, z forward; M3ED/synthetic "world" is C0,
+# the event camera at t0, nearly the same; TUM's mocap world has z up, so it is re-expressed too)
+first_T_world = np.eye(4)
 if poses_ok.any():
-    c = seq.world_T_cam_at(seq.ts_us[poses_ok])[:, :3, 3]
+    first_T_world = np.linalg.inv(seq.world_T_cam(int(np.flatnonzero(poses_ok)[0])))
+    c = transform_points(first_T_world, seq.world_T_cam_at(seq.ts_us[poses_ok])[:, :3, 3])
     ax.plot(c[:, 0], c[:, 2], "-", color="0.3", lw=1.5, label="camera centre")
     ax.plot(c[0, 0], c[0, 2], "go", label="start")
     pos = labels["positive"].to_numpy()[poses_ok]
     ax.plot(c[pos, 0], c[pos, 2], "r.", ms=6, label="ground truth TTC < 1 s")
 if seq.truth is not None:  # objects of the synthetic scene, mapped from the generator world into C0
-    C0_T_W = np.linalg.inv(np.asarray(seq.truth.W_T_C0))
+    C0_T_W = first_T_world @ np.linalg.inv(np.asarray(seq.truth.W_T_C0))
     objects = seq.truth.objects
     obj_c0 = transform_points(C0_T_W, np.asarray(seq.truth.position_w)[0])
     for k, row in objects.iterrows():
@@ -183,7 +187,7 @@ if seq.truth is not None:  # objects of the synthetic scene, mapped from the gen
         ax.plot([], [], ":", color="tab:orange", label="moving obstacle path")
 ax.set_xlabel("x [m] (right)")
 ax.set_ylabel("z [m] (forward)")
-ax.set_title("trajectory, top view (world = first pose frame)")
+ax.set_title("trajectory, top view (axes of the first camera)")
 margin_m = 6.0  # show the surroundings of the path, not the whole generated forest
 ax.set_xlim(c[:, 0].min() - margin_m, c[:, 0].max() + margin_m)
 ax.set_ylim(c[:, 2].min() - margin_m, c[:, 2].max() + margin_m)

@@ -41,14 +41,14 @@ seed = 0
 resolution_scale = 0.25  # synthetic image scale of M3ED's 1280x800 (0.25 = 320x200)
 cache_dir = ""  # where the synthetic scene is written; empty = a temp folder
 start_frame = 0
-n_frames = 12
+n_frames = 16
 image_scale = 1.0  # resize frames (e.g. 0.5 for full-resolution M3ED on CPU)
 frontends = ["orb", "sift", "xfeat-lighterglue", "aliked-lightglue"]
 superpoint_weights = ""  # path to superpoint_v1.pth: adds superpoint-superglue
 superglue_weights = ""  # path to superglue_outdoor.pth / superglue_indoor.pth
 max_keypoints = 512
 cell_px = 16
-torch_threads = 2
+torch_threads = 1  # 1 is far faster than 2 when other jobs share the 2 cores (7x measured)
 device = "cpu"
 min_track_len = 5""",
         ["parameters"],
