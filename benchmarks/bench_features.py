@@ -92,7 +92,8 @@ def main() -> None:
         f"median of {args.repeats} repeats"
     )
     print(
-        f"{'front-end':<22}{'detect ms/frame':>16}{'match ms/pair':>15}{'keypoints':>11}{'matches':>9}{'load s':>8}"
+        f"{'front-end':<22}{'detect ms/frame':>16}{'match ms/pair':>15}"
+        f"{'keypoints':>11}{'matches':>9}{'load s':>8}"
     )
     for name in names:
         r = bench(name, frames, conf, args.repeats)

@@ -3,8 +3,9 @@
 For every (tracks, window) pair a random static-world window with 2 % depth-proportional noise
 (``ttclab.sba.synthetic_window``) is solved by ``solve_window`` (certified, robust loop on) and by
 ``solve_window_local`` (scipy least_squares TRF, sparse Jacobian, started at identity — what a local
-solver without a prior has). Prints median wall time (and CPU time) per window, the time ratio and the
-final-cost ratio local / certified (≥ 1 means the certified solver is at least as good). Single thread.
+solver without a prior has) on the certified solver's inlier tracks. Prints median wall time (and CPU
+time) per window, the time ratio local / certified and the cost excess local / certified − 1 (≥ 0 means
+the certified solver is at least as good). Single thread.
 
     python benchmarks/bench_sba.py [--repeats 7] [--local-repeats 3] [--tracks 50 200 500 2000]
                                    [--windows 3 5 10] [--init identity]
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     print("note: timings on a shared machine vary; compare the ratios within one run.\n")
     hdr = (
         f"{'tracks':>6} {'window':>6} | {'cert ms':>8} {'cpu ms':>7} {'rank':>4} {'certified':>9} | "
-        f"{'local ms':>9} | {'time ratio':>10} {'cost ratio':>12}"
+        f"{'local ms':>9} | {'time ratio':>10} {'cost excess':>12}"
     )
     print(hdr)
     print("-" * len(hdr))
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             print(
                 f"{M:>6} {N:>6} | {t_c:>8.2f} {c_c:>7.2f} {res.rank:>4} {str(res.certified):>9} | "
-                f"{t_l:>9.1f} | {t_l / t_c:>10.1f} {loc.cost / cost_c:>12.9f}"
+                f"{t_l:>9.1f} | {t_l / t_c:>10.1f} {loc.cost / cost_c - 1:>+12.2e}"
             )
     return 0
 

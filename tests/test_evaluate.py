@@ -19,13 +19,26 @@ def _frames(gt_ttc, pred_ttc, alarm=None, gt_m=None, pred_m=None, has_gt=None, t
     ts = t0_us + 40000 * np.arange(n, dtype=np.int64)
     gt_m = np.array(gt_m if gt_m is not None else [(1.0, 0.0)] * n, float)
     pred_m = np.array(pred_m if pred_m is not None else [(1.0, 0.0)] * n, float)
-    labels = pd.DataFrame({
-        "ts_us": ts, "has_gt": True if has_gt is None else has_gt, "min_ttc_s": np.array(gt_ttc, float),
-        "positive": np.array(gt_ttc, float) < 1.0, "primitive_x": gt_m[:, 0], "primitive_z": gt_m[:, 1]})
+    labels = pd.DataFrame(
+        {
+            "ts_us": ts,
+            "has_gt": True if has_gt is None else has_gt,
+            "min_ttc_s": np.array(gt_ttc, float),
+            "positive": np.array(gt_ttc, float) < 1.0,
+            "primitive_x": gt_m[:, 0],
+            "primitive_z": gt_m[:, 1],
+        }
+    )
     p = np.array([np.nan if x is None else x for x in pred_ttc], float)
-    pred = pd.DataFrame({
-        "ts_us": ts, "min_ttc_s": p, "alarm": (p < 1.0).astype(int) if alarm is None else alarm,
-        "primitive_x": pred_m[:, 0], "primitive_z": pred_m[:, 1]})
+    pred = pd.DataFrame(
+        {
+            "ts_us": ts,
+            "min_ttc_s": p,
+            "alarm": (p < 1.0).astype(int) if alarm is None else alarm,
+            "primitive_x": pred_m[:, 0],
+            "primitive_z": pred_m[:, 1],
+        }
+    )
     return pred, labels
 
 
@@ -39,8 +52,14 @@ def test_confusion_counted_by_hand():
     c = evaluate.confusion_counts(fr)
     assert (c["tp"], c["fp"], c["tn"], c["fn"]) == (1, 2, 2, 3)
     fs = evaluate.failure_split(fr)
-    assert fs == {"fn": 3, "no_estimate": 1, "wrong_estimate": 2, "not_approaching": 1, "ttc_too_high": 1,
-                  "fp": 2}
+    assert fs == {
+        "fn": 3,
+        "no_estimate": 1,
+        "wrong_estimate": 2,
+        "not_approaching": 1,
+        "ttc_too_high": 1,
+        "fp": 2,
+    }
     res = evaluate.evaluate_frames({"seqA": fr})
     t1 = res.table1
     assert list(t1.index) == evaluate.TABLE1_ROWS
@@ -155,7 +174,8 @@ def test_bad_input_errors(tmp_path):
 
 def test_empty_min_ttc_reads_as_no_estimate(tmp_path):
     (tmp_path / "frames.csv").write_text(
-        "ts_us,min_ttc_s,alarm,primitive_x,primitive_z\n0,,0,,\n40000,inf,0,,\n80000,0.5,1,1.0,0.0\n")
+        "ts_us,min_ttc_s,alarm,primitive_x,primitive_z\n0,,0,,\n40000,inf,0,,\n80000,0.5,1,1.0,0.0\n"
+    )
     df = evaluate.load_predictions(tmp_path)
     assert math.isnan(df.loc[0, "min_ttc_s"]) and math.isinf(df.loc[1, "min_ttc_s"])
     assert df["alarm"].tolist() == [False, False, True]

@@ -26,6 +26,13 @@ def cache_dir(tmp_path_factory):
     return tmp_path_factory.mktemp("pipeline_cache")
 
 
+def _exact_depth_conf(cache_dir) -> PipelineConfig:
+    """Default preset with the scene's analytic depth (simulated-monocular at level 0 = the truth)."""
+    return PipelineConfig.preset(
+        "default", depth="simulated-monocular", progress=False, cache_dir=str(cache_dir)
+    ).replace(**{"depth_conf.simulated.level": 0.0})
+
+
 def _frames_wo_timing(run_dir):
     df = pd.read_csv(run_dir / "frames.csv")
     return df[[c for c in df.columns if not c.startswith("ms_")]]
@@ -46,8 +53,9 @@ def test_presets_differ_where_documented():
 
 
 def test_config_roundtrip_yaml_json(tmp_path):
-    conf = PipelineConfig.preset("default").replace(**{"tracking.window": 7, "depth": "sensor",
-                                                       "decision.geometry.cpa_max_m": 2.5})
+    conf = PipelineConfig.preset("default").replace(
+        **{"tracking.window": 7, "depth": "sensor", "decision.geometry.cpa_max_m": 2.5}
+    )
     assert conf.tracking.window == 7 and conf.decision.geometry.cpa_max_m == 2.5
     for name in ("c.yaml", "c.json"):
         conf.save(tmp_path / name)
@@ -115,12 +123,13 @@ def test_motion_filter_drops_jumps_keeps_coherent_mover():
 
 
 def test_cli_run_evaluate_wall_approach(wall, tmp_path, cache_dir, capsys):
-    """Sensor depth on an analytic wall approach: the alarms are the labelled frames, up to the boundary."""
+    """Exact depth on an analytic wall approach: the alarms are the labelled frames, up to the boundary."""
     from ttclab.data import open_sequence
 
     run, ev = tmp_path / "run", tmp_path / "eval"
-    assert cli(["run", str(wall), "--out", str(run), "--depth", "sensor", "--cache", str(cache_dir),
-                "--no-progress"]) == 0
+    _exact_depth_conf(cache_dir).save(tmp_path / "exact.yaml")
+    argv = ["run", str(wall), "--out", str(run), "--config", str(tmp_path / "exact.yaml"), "--no-progress"]
+    assert cli(argv) == 0
     frames = pd.read_csv(run / "frames.csv")
     for col in ("ts_us", "min_ttc_s", "alarm", "primitive_x", "primitive_z"):
         assert col in frames
@@ -129,7 +138,7 @@ def test_cli_run_evaluate_wall_approach(wall, tmp_path, cache_dir, capsys):
     # no estimate <=> empty min_ttc_s and alarm 0 (the first window-1 frames have no eligible track)
     assert frames["min_ttc_s"].iloc[:4].isna().all() and (frames["alarm"].iloc[:4] == 0).all()
     assert json.loads((run / "run.json").read_text())["status"] == "complete"
-    assert PipelineConfig.load(run / "config.yaml").depth == "sensor"
+    assert PipelineConfig.load(run / "config.yaml") == _exact_depth_conf(cache_dir)
     kp = pd.read_parquet(run / "keypoints.parquet")
     assert {"frame", "track_id", "u", "v", "status", "ttc_s"} <= set(kp.columns)
 
@@ -152,11 +161,14 @@ def test_cli_run_evaluate_wall_approach(wall, tmp_path, cache_dir, capsys):
     summary = json.loads((ev / "summary.json").read_text())
     assert summary["obstacles"] == 1 and summary["obstacles_detected"] == 1
     assert (ev / "table1_binary.tex").is_file() and (ev / "table3_actions.md").is_file()
+    # report: figures of the evaluation (its runs are found from frames_matched.csv)
+    assert cli(["report", str(ev), "--out", str(tmp_path / "fig")]) == 0
+    pngs = sorted(p.name for p in (tmp_path / "fig").glob("*.png"))
+    assert pngs == ["failure_split.png", "keypoints_run.png", "timeline_run.png"]
 
 
 def test_resume_gives_identical_outputs(wall, tmp_path, cache_dir):
-    conf = PipelineConfig.preset("default", depth="sensor", progress=False, cache_dir=str(cache_dir),
-                                 chunk_frames=10)
+    conf = _exact_depth_conf(cache_dir).replace(chunk_frames=10)
     full = pipeline.main(conf, wall, tmp_path / "full", frames=45)
     part = tmp_path / "part"
     pipeline.main(conf, wall, part, frames=45, stop_after=23)  # killed in the middle of the 3rd chunk
@@ -167,20 +179,22 @@ def test_resume_gives_identical_outputs(wall, tmp_path, cache_dir):
     pipeline.main(conf, wall, part, frames=45)
     assert json.loads((part / "run.json").read_text())["status"] == "complete"
     pd.testing.assert_frame_equal(_frames_wo_timing(full), _frames_wo_timing(part))
-    pd.testing.assert_frame_equal(pd.read_parquet(full / "keypoints.parquet"),
-                                  pd.read_parquet(part / "keypoints.parquet"))
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(full / "keypoints.parquet"), pd.read_parquet(part / "keypoints.parquet")
+    )
     # a different configuration in the same folder is refused
     with pytest.raises(ValueError, match="another configuration"):
         pipeline.main(conf.replace(**{"tracking.window": 4}), wall, part, frames=45)
 
 
 def test_dask_executor_matches_serial(wall, tmp_path, cache_dir):
-    conf = PipelineConfig.preset("default", depth="sensor", progress=False, cache_dir=str(cache_dir))
+    conf = _exact_depth_conf(cache_dir)
     seqs = [wall, wall]
     names = ["a", "b"]
     serial = pipeline.run_many(conf, seqs, tmp_path / "serial", frames=30, names=names)
-    dask_runs = pipeline.run_many(conf, seqs, tmp_path / "dask", frames=30, names=names, executor="dask",
-                                  jobs=1)
+    dask_runs = pipeline.run_many(
+        conf, seqs, tmp_path / "dask", frames=30, names=names, executor="dask", jobs=1
+    )
     ec = evaluate.EvalConfig(column="run", label_cache_dir=str(tmp_path / "labels"))
     r1 = evaluate.main(ec, serial)
     r2 = evaluate.main(ec, dask_runs)

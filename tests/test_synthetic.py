@@ -131,7 +131,7 @@ def test_layout_dtypes_shapes(forest):
 
 def test_bgr_order_on_the_sky(make_scene):
     """Sky pixels must hold the known sky gradient colour, stored as B, G, R."""
-    folder = make_scene("stand-still", duration_s=0.08, noise=0.0, **SMALL)
+    folder = make_scene("stand-still", duration_s=0.08, noise=0.0, clouds=0.0, **SMALL)
     fs = _files(folder)
     with h5py.File(fs["data"]) as f, h5py.File(fs["truth"]) as t:
         bgr = f["/ovc/rgb/data"][0].astype(float)
@@ -233,6 +233,73 @@ def test_pedestrian_truth_true_vs_static(make_scene):
     assert np.isinf(static_s).all()
 
 
+def test_depth_gt_of_a_moving_pedestrian_is_at_the_depth_time(make_scene):
+    """depth_gt samples the walking pedestrian at the 10 Hz depth times (13 ms off the RGB clock): an
+    independent ray–cylinder intersection at the pedestrian's position at that time reproduces it."""
+    folder = make_scene("stand-still", duration_s=7.0, **SMALL)
+    fs = _files(folder)
+    with h5py.File(fs["data"]) as f:
+        K, dist, (We, He), _ = _calib(f, "/prophesee/left/calib")
+    with h5py.File(fs["depth_gt"]) as g, h5py.File(fs["truth"]) as t:
+        names = [n.decode() for n in t["/objects/name"][:]]
+        k = names.index("pedestrian_0")
+        r = t["/objects/radius_m"][k]
+        ts = t["/camera/ts_us"][:]
+        pos = t["/objects/position_w"][:, k]
+        W_T_C0 = t["/camera/W_T_C0"][:]
+        dts = g["/ts"][:]
+        j = int(np.searchsorted(dts, ts[0] + 4_000_000))  # mid-approach, walking at 1.2 m/s
+        depth = g["/depth/prophesee/left"][j].astype(float)
+        W_T_ev = W_T_C0 @ np.linalg.inv(g["/Cn_T_C0"][j])
+    assert (dts[j] - ts[0]) % 40000 != 0
+    p = np.array([np.interp(dts[j], ts, pos[:, i]) for i in range(2)])  # linear walk between RGB frames
+    v, u = np.mgrid[0:He, 0:We]
+    xy = _undistort_newton(np.stack([u.ravel(), v.ravel()], 1).astype(float), K, dist)
+    d = np.column_stack([xy, np.ones(len(xy))]) @ W_T_ev[:3, :3].T
+    o = W_T_ev[:3, 3]
+    a = d[:, 0] ** 2 + d[:, 1] ** 2
+    b = (o[0] - p[0]) * d[:, 0] + (o[1] - p[1]) * d[:, 1]
+    c = (o[0] - p[0]) ** 2 + (o[1] - p[1]) ** 2 - r * r
+    disc = b * b - a * c
+    with np.errstate(invalid="ignore"):
+        tz = (-b - np.sqrt(disc)) / a
+    z = o[2] + tz * d[:, 2]
+    hit = (disc > 1e-4) & (z > 0.2) & (z < 1.7)
+    assert hit.sum() > 30
+    np.testing.assert_allclose(depth.ravel()[hit], tz[hit], atol=2e-4)
+
+
+def test_depth_gt_agrees_with_rgb_truth_depth(wall):
+    """Event-camera depth_gt lifted (its K, dist), mapped with the rig extrinsics into the RGB camera and
+    projected (RGB K, dist) lands where the truth RGB depth has the same z (robot standing at the start)."""
+    fs = _files(wall)
+    with h5py.File(fs["data"]) as f, h5py.File(fs["depth_gt"]) as g, h5py.File(fs["truth"]) as t:
+        Ke, de, _, _ = _calib(f, "/prophesee/left/calib")
+        Kr, dr, (W, H), pl_T_rgb = _calib(f, "/ovc/rgb/calib")
+        depth_ev = g["/depth/prophesee/left"][0].astype(float)
+        assert g["/ts"][0] < f["/ovc/ts"][0]  # both inside the standing phase: same camera pose
+        z_rgb = t["/rgb/depth_m"][0].astype(float)
+        ids = t["/rgb/object_id"][0]
+        wall_id = 1 + [n.decode() for n in t["/objects/name"][:]].index("wall_0")
+    v, u = np.nonzero(np.isfinite(depth_ev))
+    xy = _undistort_newton(np.stack([u, v], 1).astype(float), Ke, de)
+    q = np.column_stack([xy, np.ones(len(xy))]) * depth_ev[v, u][:, None]
+    p = (q - pl_T_rgb[:3, 3]) @ pl_T_rgb[:3, :3]  # inv(pl_T_rgb) @ q
+    uv, _ = cv2.projectPoints(p, np.zeros(3), np.zeros(3), Kr, dr)
+    uv = uv.reshape(-1, 2)
+    i0, j0 = np.floor(uv[:, 1]).astype(int), np.floor(uv[:, 0]).astype(int)
+    ok = (i0 >= 0) & (j0 >= 0) & (i0 < H - 1) & (j0 < W - 1)
+    i0, j0, uv, p = i0[ok], j0[ok], uv[ok], p[ok]
+    on_wall = np.all([ids[i0 + a, j0 + b] == wall_id for a in (0, 1) for b in (0, 1)], axis=0)
+    assert on_wall.sum() > 200
+    i0, j0, uv, p = i0[on_wall], j0[on_wall], uv[on_wall], p[on_wall]
+    fu, fv = uv[:, 0] - j0, uv[:, 1] - i0
+    inv = 1.0 / z_rgb  # 1/z is (nearly, up to lens distortion within a pixel) bilinear on a plane
+    interp = ((1 - fu) * (1 - fv) * inv[i0, j0] + fu * (1 - fv) * inv[i0, j0 + 1]
+              + (1 - fu) * fv * inv[i0 + 1, j0] + fu * fv * inv[i0 + 1, j0 + 1])
+    np.testing.assert_allclose(1.0 / interp, p[:, 2], rtol=2e-4)
+
+
 def test_poses_consistent_with_rig(forest):
     """pose_gt's Cn_T_C0 composed with the RGB extrinsics reproduces the truth RGB poses."""
     fs = _files(forest)
@@ -318,11 +385,18 @@ def test_forest_has_alarm_episodes(make_scene):
     assert 0.3 < gap.min() < 0.7
 
 
-def test_preset_config_errors():
+def test_preset_config_errors(tmp_path):
     with pytest.raises(ValueError, match="unknown synthetic preset"):
         synthetic.preset_config("mars")
     with pytest.raises(ValueError, match="unknown SyntheticConfig field"):
         synthetic.preset_config("forest", fsp=3)
+    for bad in (dict(duration_s=0.01), dict(noise=-1.0), dict(dark_trunk_fraction=1.5),
+                dict(resolution_scale=0.0)):
+        with pytest.raises(ValueError, match="invalid SyntheticConfig"):
+            synthetic.preset_config("forest", **bad)
+    with pytest.raises(ValueError, match="expected at least 8x8"):
+        synthetic.main(synthetic.preset_config("forest", resolution_scale=0.004), tmp_path / "never")
+    assert not (tmp_path / "never").exists()
     conf = synthetic.preset_config("wall-approach", seed=5, duration_s=3.0)
     assert conf.preset == "wall-approach" and conf.seed == 5 and conf.duration_s == 3.0
     assert set(synthetic.PRESETS) >= {"forest", "wall-approach", "crossing-pedestrian", "stand-still"}

@@ -133,10 +133,11 @@ def test_tracks_close_after_max_lag():
     uv, d = np.array([[10.0, 10.0]]), np.array([2.0])
     tm.update(0, uv, d, {}, K)
     tm.update(DT_US, np.zeros((0, 2)), np.zeros(0), {}, K)
+    assert tm.n_tracks == 1  # frame 2 can still reach frame 0 with a lag-2 match
     tm.update(2 * DT_US, np.zeros((0, 2)), np.zeros(0), {}, K)
-    assert tm.n_tracks == 1  # still reachable by a lag-2 match from frame 1? no: last seen at frame 0
-    tm.update(3 * DT_US, np.zeros((0, 2)), np.zeros(0), {}, K)
-    assert tm.n_tracks == 0
+    assert tm.n_tracks == 0  # frame 3 cannot
+    f = tm.update(3 * DT_US, uv, d, {2: np.zeros((0, 2), np.int64)}, K)
+    assert f.status[0] == Status.NEW
 
 
 def test_bad_inputs_raise_clear_errors():
@@ -171,7 +172,7 @@ def test_many_tracks_with_churn_matches_independent_count():
     uv = rng.uniform(0, 300, (N, 2))
     depth = rng.uniform(1, 25, N)  # fixed per keypoint: no jumps
     run = np.zeros(N, int)
-    for n in range(20):
+    for n in range(40):  # long enough for the lazy compaction of dead tracks to run several times
         matched = rng.random(N) < 0.9 if n else np.zeros(N, bool)
         pairs = np.stack([np.arange(N), np.arange(N)], 1)[matched]
         f = tm.update(n * DT_US, uv, depth, {1: pairs} if n else {}, K)

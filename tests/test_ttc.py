@@ -230,3 +230,31 @@ def test_property_invariant_to_rigid_change_of_world_frame(params, gseed, liftin
     np.testing.assert_allclose(d2.ttc_s, d.ttc_s, rtol=1e-9)
     np.testing.assert_allclose(d2.cpa, d.cpa, atol=1e-9)
     np.testing.assert_array_equal(d2.status, d.status)
+
+
+# ----------------------------------------------------------------------------- on a synthetic sequence
+def test_trace_sequence_on_synthetic_wall_approach(make_scene):
+    from ttclab.data import open_sequence
+    from ttclab.sba import compare_to_poses
+    from ttclab.ttc import trace_sequence, track_trajectories
+
+    scene = make_scene("wall-approach", seed=0, duration_s=2.0, resolution_scale=0.125, progress=False)
+    seq = open_sequence(scene)
+    trace = trace_sequence(seq, range(0, 30), frontend="orb")
+    assert [r["i"] for r in trace] == list(range(30))
+    solved = [r for r in trace if r["sba"] is not None and r["sba"].ok]
+    assert len(solved) >= 20
+    for r in solved:
+        assert r["sba"].certified
+        poses = np.stack([seq.world_T_cam(k) for k in r["window_frames"]])
+        err = compare_to_poses(r["sba"], poses)
+        assert err["rot_err_deg"].max() < 1.0 and np.abs(err["scale"] - 1).max() < 0.05
+        assert len(r["status"]) == len(r["uv"])
+    last = solved[-1]
+    tid = int(last["window"].track_ids[0])
+    poses = np.stack([seq.world_T_cam(k) for k in last["window_frames"]])
+    tr = track_trajectories(last, tid, poses)
+    # exact depth, 160×100 pixels (1 px ≈ 0.6°): the BA de-rotation matches the true one to ~1 %
+    np.testing.assert_allclose(tr["refined"], tr["truth"], atol=0.02 * np.abs(tr["truth"][:, 2]).max())
+    with pytest.raises(ValueError, match="not in the window"):
+        track_trajectories(last, -5)

@@ -158,11 +158,100 @@ class Primitive:
 
 
 @dataclass
+class ShadowMap:
+    """Sun visibility of the ground plane (1 lit, 0 in shadow) rasterised in W's x–y plane.
+
+    Attributes:
+        vis: (Hs, Ws) float32 visibility; texel (i, j) is centred at (x0 + j·texel_m, y0 + i·texel_m).
+        x0, y0: W coordinates (m) of texel (0, 0)'s centre.
+        texel_m: texel size (m).
+    """
+
+    vis: np.ndarray
+    x0: float
+    y0: float
+    texel_m: float
+
+    def lookup(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """(n,) bilinear visibility at ground points (x, y) (m); 1 outside the map."""
+        n = len(x)
+        if n == 0:
+            return np.ones(0)
+        Hs, Ws = self.vis.shape
+        rows = -(-n // _ROW)
+        mx = np.full(rows * _ROW, -4.0, np.float32)
+        my = np.full(rows * _ROW, -4.0, np.float32)
+        # clipped: cv2.remap's fixed-point maps overflow far outside the source image
+        mx[:n] = np.clip((x - self.x0) / self.texel_m, -4.0, Ws + 4.0)
+        my[:n] = np.clip((y - self.y0) / self.texel_m, -4.0, Hs + 4.0)
+        out = cv2.remap(self.vis, mx.reshape(rows, _ROW), my.reshape(rows, _ROW), cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+        return out.ravel()[:n]
+
+
+def _shadow_corners(prims: list[Primitive], t_s: float, sun_w: np.ndarray) -> np.ndarray:
+    """(O, 8, 3) ground corners (z = 0) of each primitive's shadow region: footprint ∪ shifted footprint."""
+    shift = -sun_w[:2] / sun_w[2]  # ground offset of a shadow per metre of height
+    out = []
+    for p in prims:
+        foot = p.corners_w(t_s)[0::2]  # the 4 corners at z = 0
+        tops = foot.copy()
+        tops[:, :2] += p.height_m * shift
+        out.append(np.concatenate([foot, tops]))
+    return np.stack(out)
+
+
+def build_shadow_map(prims: list[Primitive], sun_w: np.ndarray, texel_m: float = 0.03) -> ShadowMap | None:
+    """Rasterise the ground shadows of static primitives (shadow ray per texel centre, once per scene).
+
+    Args:
+        prims: the static primitives (moving ones are ignored).
+        sun_w: (3,) unit vector towards the sun.
+        texel_m: texel size (m); bilinear lookup softens the edges over about one texel (a penumbra).
+
+    Returns:
+        The map, or None when there is nothing to shade (no static objects or the sun at the horizon).
+    """
+    static = [p for p in prims if not p.moving]
+    if not static or sun_w[2] <= 1e-3:
+        return None
+    C = _shadow_corners(static, 0.0, sun_w)[..., :2]
+    lo, hi = C.reshape(-1, 2).min(axis=0) - texel_m, C.reshape(-1, 2).max(axis=0) + texel_m
+    Ws, Hs = (int(np.ceil(v)) + 1 for v in (hi - lo) / texel_m)
+    if Ws * Hs > 40_000_000:
+        raise ValueError(f"shadow map of {Ws}x{Hs} texels is too large; increase texel_m ({texel_m})")
+    vis = np.ones((Hs, Ws), np.float32)
+    for p, c in zip(static, C):
+        j0, i0 = np.floor((c.min(axis=0) - lo) / texel_m).astype(int)
+        j1, i1 = np.ceil((c.max(axis=0) - lo) / texel_m).astype(int) + 1
+        jj, ii = np.meshgrid(np.arange(max(j0, 0), min(j1, Ws)), np.arange(max(i0, 0), min(i1, Hs)))
+        pts = np.stack([lo[0] + jj * texel_m, lo[1] + ii * texel_m, np.zeros(jj.shape)], axis=-1)
+        hit = np.isfinite(intersect(p, p.center_at(0.0), pts, sun_w))
+        vis[ii[hit], jj[hit]] = 0.0
+    return ShadowMap(vis, float(lo[0]), float(lo[1]), texel_m)
+
+
+@dataclass
 class Lighting:
-    """Sun direction (unit, W, pointing *towards* the sun), ambient fraction and sky colours."""
+    """Sun direction (unit, W, pointing *towards* the sun), ambient fraction and cloud cover of the sky.
+
+    Attributes:
+        sun_w: (3,) unit vector towards the sun in W.
+        ambient: ambient fraction of the Lambert shading.
+        clouds: cloud cover in [0, 1] (0 = the plain gradient). Clouds are a texture on the ray direction
+            (a plane "at infinity"): they move with camera rotation only and have no depth.
+        cloud_seed: seed of the cloud pattern.
+        shadows: objects cast shadows on the ground (sun visibility of each ground point).
+        shadow_map: precomputed ground shadows of the static objects (:func:`build_shadow_map`); the
+            moving ones (and all of them without a map) are shadow-ray tested per render.
+    """
 
     sun_w: np.ndarray
     ambient: float = 0.35
+    clouds: float = 0.0
+    cloud_seed: int = 0
+    shadows: bool = True
+    shadow_map: ShadowMap | None = None
 
 
 @dataclass
@@ -205,13 +294,13 @@ def intersect(prim: Primitive, center_xy: np.ndarray, o_w: np.ndarray, d_w: np.n
     Args:
         prim: the primitive.
         center_xy: (2,) its reference point at the render time.
-        o_w: (3,) ray origin (camera centre) in W.
-        d_w: (..., 3) ray directions in W.
+        o_w: (3,) ray origin (camera centre) in W, or (..., 3) one origin per ray (shadow rays).
+        d_w: (..., 3) ray directions in W, or (3,) one direction for all rays.
 
     Returns:
         (...,) t of the nearest hit in front of the origin, ``inf`` where the ray misses.
     """
-    ox, oy = o_w[0] - center_xy[0], o_w[1] - center_xy[1]
+    ox, oy = o_w[..., 0] - center_xy[0], o_w[..., 1] - center_xy[1]
     dx, dy, dz = d_w[..., 0], d_w[..., 1], d_w[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         if prim.kind == "cylinder":
@@ -232,7 +321,7 @@ def intersect(prim: Primitive, center_xy: np.ndarray, o_w: np.ndarray, d_w: np.n
             ok = (t <= tfar) & (t > _NEAR_M)
         else:
             raise ValueError(f"unknown primitive kind {prim.kind!r} (expected 'cylinder' or 'box')")
-        z = o_w[2] + t * dz
+        z = o_w[..., 2] + t * dz
         ok &= (z >= 0.0) & (z <= prim.height_m)
     return np.where(ok, t, np.inf)
 
@@ -400,7 +489,7 @@ def bark_albedo(
     """
     c = CYL_CELLS
     streak = fbm(a * c, z * 0.8 + off, 11, 4, c / circ_m, fp, period_u=c)
-    grain = fbm(a * 2 * c, z * 6.0 + off, 12, 3, 2 * c / circ_m, fp, period_u=2 * c)
+    grain = fbm(a * 2 * c, z * 6.0 + off, 12, 5, 2 * c / circ_m, fp, gain=0.65, period_u=2 * c)
     crack_n = value_noise(a * 2 * c, z * 1.6 + off, 13, 2 * c)
     crack = _smoothstep(0.25, 0.23, crack_n) * _fade(2 * c / circ_m, fp)
     knot_n = value_noise(a * 4, z * 1.5 + off, 14, 4)
@@ -408,8 +497,11 @@ def bark_albedo(
     lichen_n = value_noise(a * 4 * c, z * 14.0 + off, 15, 4 * c)
     lichen = _smoothstep(0.80, 0.83, lichen_n) * _fade(4 * c / circ_m, fp)
     contrast = np.where(dark, 0.18, 0.8)
-    lum = 1.0 + contrast * ((streak - 0.5) * 1.6 + (grain - 0.5) * 0.9)
+    fine_n = value_noise(a * 8 * c, z * 20.0 + off, 16, 8 * c)
+    fine = _smoothstep(0.28, 0.25, fine_n) * _fade(8 * c / circ_m, fp)
+    lum = 1.0 + contrast * ((streak - 0.5) * 1.6 + (grain - 0.5) * 2.2)
     lum = lum * (1.0 - np.where(dark, 0.25, 0.65) * crack) * (1.0 - np.where(dark, 0.15, 0.5) * knot)
+    lum = lum * (1.0 - np.where(dark, 0.2, 0.45) * fine)
     out = tint * lum[:, None]
     lichen_c = np.where(dark[:, None], tint * 1.6, np.array([0.70, 0.72, 0.58]))
     return _mix(out, lichen_c, lichen * np.where(dark, 0.5, 1.0))
@@ -429,7 +521,7 @@ def wall_albedo(u: np.ndarray, z: np.ndarray, fp: np.ndarray, off: np.ndarray) -
     m = 1.0 - _smoothstep(0.0, 1.0, (edge - mortar) / soft + 0.5)
     brick_n = np.clip(value_noise(col, row + off, 21), 0.0, 1.0)
     base = np.array([0.55, 0.25, 0.18])
-    dirt = fbm(u * 1.5, z * 1.5 + off, 22, 4, 1.5, fp)
+    dirt = fbm(u * 1.5, z * 1.5 + off, 22, 6, 1.5, fp, gain=0.65)
     brick = base * ((0.65 + 0.7 * brick_n) * (0.8 + 0.4 * dirt))[:, None]
     mort = np.array([0.75, 0.73, 0.70])
     # fade the brick pattern to its mean colour when bricks shrink below a few pixels
@@ -450,27 +542,55 @@ def pedestrian_albedo(
     """
     n = len(a)
     c = 2 * CYL_CELLS
-    cloth = fbm(a * c, z * 8.0 + off, 31, 3, c / circ_m, fp, period_u=c)
+    cloth = fbm(a * c, z * 8.0 + off, 31, 5, c / circ_m, fp, gain=0.65, period_u=c)
     out = np.empty((n, 3))
     legs, torso = z < 0.85, (z >= 0.85) & (z < 1.5)
-    out[legs] = np.array([0.16, 0.19, 0.32]) * (0.7 + 0.6 * cloth[legs, None])
-    stripes = _smoothstep(0.4, 0.6, np.abs(_wrap(z / 0.12, 2.0) - 1.0))
-    stripes = 0.5 + (stripes - 0.5) * _fade(1 / 0.24, fp)
-    out[torso] = shirt[torso] * ((0.6 + 0.6 * stripes) * (0.85 + 0.3 * cloth))[torso, None]
-    logo = ((a < 0.08) | (a > 0.92)) & (z > 1.15) & (z < 1.35)
+    # trousers: woven noise, a dark seam down each side and a pocket line
+    seam = _smoothstep(0.015, 0.005, np.minimum(np.abs(a - 0.25), np.abs(a - 0.75))) * _fade(40.0, fp)
+    pocket = ((np.abs(a - 0.12) < 0.06) | (np.abs(a - 0.88) < 0.06)) & (z > 0.68) & (z < 0.8)
+    trousers = np.array([0.16, 0.19, 0.32]) * (0.55 + 0.9 * cloth[:, None])
+    trousers *= (1.0 - 0.6 * seam)[:, None]
+    trousers[pocket] *= 0.55
+    out[legs] = trousers[legs]
+    # shirt: plaid (horizontal and vertical bands) and a logo on the chest
+    f_band = _fade(1 / 0.2, fp)
+    h = _smoothstep(0.4, 0.6, np.abs(_wrap(z / 0.1, 2.0) - 1.0))
+    v = _smoothstep(0.4, 0.6, np.abs(_wrap(a * 24.0, 2.0) - 1.0))
+    plaid = 0.5 + (0.6 * h + 0.4 * v - 0.5) * f_band
+    out[torso] = shirt[torso] * ((0.45 + 0.9 * plaid) * (0.85 + 0.3 * cloth))[torso, None]
+    logo = ((a < 0.06) | (a > 0.94)) & (z > 1.18) & (z < 1.32)
     out[logo] = np.array([0.92, 0.92, 0.85])
     head = z >= 1.5
     out[head] = np.array([0.78, 0.58, 0.46]) * (0.9 + 0.2 * cloth[head, None])
     back = (a > 0.3) & (a < 0.7)
     out[head & ((z > 1.68) | back)] = np.array([0.10, 0.07, 0.05])
+    eyes = head & (z > 1.6) & (z < 1.63) & ((np.abs(a - 0.04) < 0.015) | (np.abs(a - 0.96) < 0.015))
+    out[eyes] = np.array([0.05, 0.04, 0.04])
     return out
 
 
-def sky_colour(d_w: np.ndarray) -> np.ndarray:
-    """(n, 3) sky gradient from the horizon to the zenith by ray elevation (rays (n, 3) in W)."""
-    el = d_w[..., 2] / np.sqrt(np.einsum("...i,...i->...", d_w, d_w))
+def sky_colour(d_w: np.ndarray, clouds: float = 0.0, seed: int = 0, fx: float = 1.0) -> np.ndarray:
+    """(n, 3) sky: gradient from the horizon to the zenith by ray elevation, optional clouds.
+
+    Args:
+        d_w: (n, 3) ray directions in W.
+        clouds: cloud cover in [0, 1].
+        seed: cloud pattern seed.
+        fx: focal length (pixels), for the footprint filter of the cloud texture.
+    """
+    rn = np.sqrt(np.einsum("...i,...i->...", d_w, d_w))
+    el = d_w[..., 2] / rn
     t = np.clip(el / 0.6, 0.0, 1.0) ** 0.7
-    return SKY_HORIZON_RGB + (SKY_ZENITH_RGB - SKY_HORIZON_RGB) * t[..., None]
+    col = SKY_HORIZON_RGB + (SKY_ZENITH_RGB - SKY_HORIZON_RGB) * t[..., None]
+    if clouds > 0 and len(d_w):
+        up = np.maximum(el, 0.02)
+        x, y = d_w[:, 0] / (rn * up), d_w[:, 1] / (rn * up)  # the ray's point on a cloud deck at height 1
+        fp = 1.0 / (fx * up * up)  # pixel footprint on that deck
+        n = fbm(x * 0.8, y * 0.8, seed + 41, 4, 0.8, fp, gain=0.5)
+        lo = 0.75 - 0.35 * clouds
+        cover = _smoothstep(lo, lo + 0.12, n) * _smoothstep(0.0, 0.12, el)
+        col = _mix(col, np.array([0.93, 0.94, 0.96]) * (0.9 + 0.2 * n[:, None]), cover)
+    return col
 
 
 # ------------------------------------------------------------------------------------------- render
@@ -529,20 +649,22 @@ def render(
         points[~np.isfinite(depth)] = np.nan
     image = None
     if light is not None:
-        image = _shade(cam, d_w, depth, obj, t_s, prims, light, world_seed, c_w)
+        image = _shade(cam, R_wc, d_w, depth, obj, t_s, prims, light, world_seed, c_w)
     return RenderResult(depth, obj, image, points)
 
 
-def _visible_blocks(cam: CameraModel, R_wc: np.ndarray, c_w: np.ndarray, t_s: float, prims: list[Primitive]):
+def _visible_blocks(cam: CameraModel, R_wc: np.ndarray, c_w: np.ndarray, t_s: float, prims: list[Primitive],
+                    corners: np.ndarray | None = None):
     """(index, (row slice, col slice)) of the primitives whose bounding box projects into the image.
 
     Vectorised over all primitives: the 8 bounding-box corners go into the camera frame at once, and the
     image rows / columns whose rays can reach the box's normalised-coordinate rectangle are found by binary
-    search in the (monotonic) per-column / per-row ray ranges.
+    search in the (monotonic) per-column / per-row ray ranges. ``corners`` (O, M, 3) replaces the boxes
+    (e.g. the ground region of each primitive's shadow).
     """
     if not prims:
         return []
-    C = np.stack([p.corners_w(t_s) for p in prims])  # (O, 8, 3)
+    C = np.stack([p.corners_w(t_s) for p in prims]) if corners is None else corners  # (O, M, 3)
     pc = (C - c_w) @ R_wc
     z = pc[..., 2]
     front = z > _NEAR_M
@@ -569,19 +691,56 @@ def _visible_blocks(cam: CameraModel, R_wc: np.ndarray, c_w: np.ndarray, t_s: fl
 _MATERIALS = {"bark": 0, "bark_dark": 1, "pedestrian": 2, "wall": 3}
 
 
-def _shade(cam, d_w, depth, obj, t_s, prims, light: Lighting, world_seed: int, c_w) -> np.ndarray:
+def _shade(cam, R_wc, d_w, depth, obj, t_s, prims, light: Lighting, world_seed: int, c_w) -> np.ndarray:
     """Albedo × Lambert shading of every pixel, one batch per material; sky gradient elsewhere."""
     H, W = depth.shape
     flat = obj.ravel()
     D = d_w.reshape(-1, 3)
     img = np.empty((H * W, 3))
     sky = np.flatnonzero(flat == SKY)
-    img[sky] = sky_colour(D[sky])
+    img[sky] = sky_colour(D[sky], light.clouds, light.cloud_seed, cam.fx)
     dep = depth.ravel()
+    vis = (_ground_sun_visibility(cam, R_wc, d_w, depth, obj, t_s, prims, light, c_w).ravel()
+           if light.shadows else None)
     for sel, normal, alb in _surface_albedo(flat, D, dep, t_s, prims, world_seed, cam.fx, c_w):
         lam = np.clip(normal @ light.sun_w, 0.0, None)
+        if vis is not None:
+            lam = lam * vis[sel]
         img[sel] = alb * (light.ambient + (1.0 - light.ambient) * lam)[:, None]
     return np.clip(img, 0.0, 1.0).reshape(H, W, 3)
+
+
+def _ground_sun_visibility(cam, R_wc, d_w, depth, obj, t_s, prims, light: Lighting, c_w) -> np.ndarray:
+    """(H, W) sun visibility of the ground pixels (1 lit, 0 in a cast shadow; other pixels 1).
+
+    Static objects' shadows come from the precomputed :class:`ShadowMap` when there is one. The others get
+    a shadow ray from each ground point towards the sun, for the ground pixels inside the screen block of
+    the object's shadow region (its footprint swept along the sun direction over its height).
+    """
+    vis = np.ones(depth.shape)
+    sun = light.sun_w
+    if not prims or sun[2] <= 1e-3:
+        return vis
+    ground = obj == GROUND
+    sm = light.shadow_map
+    if sm is not None:
+        gi = np.flatnonzero(ground)
+        p = c_w + depth.ravel()[gi, None] * d_w.reshape(-1, 3)[gi]
+        vis.ravel()[gi] = sm.lookup(p[:, 0], p[:, 1])
+    todo = [k for k, p in enumerate(prims) if sm is None or p.moving]
+    if not todo:
+        return vis
+    sub = [prims[k] for k in todo]
+    for kk, blk in _visible_blocks(cam, R_wc, c_w, t_s, sub, corners=_shadow_corners(sub, t_s, sun)):
+        rr, cc = np.nonzero(ground[blk])
+        if not len(rr):
+            continue
+        pts = c_w + depth[blk][rr, cc, None] * d_w[blk][rr, cc]
+        p = sub[kk]
+        hit = np.isfinite(intersect(p, p.center_at(t_s), pts, sun))
+        if hit.any():
+            vis[blk][rr[hit], cc[hit]] = 0.0
+    return vis
 
 
 def _surface_albedo(flat, D, dep, t_s, prims, world_seed, fx, c_w):

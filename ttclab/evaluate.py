@@ -66,7 +66,12 @@ log = logging.getLogger(__name__)
 
 NA = "N/A"
 TABLE1_ROWS = [
-    "True Positives", "False Positives", "True Negatives", "False Negatives", "Precision", "Recall"
+    "True Positives",
+    "False Positives",
+    "True Negatives",
+    "False Negatives",
+    "Precision",
+    "Recall",
 ]
 TABLE3_ROWS = ["TP TTC < 1s", "Correct Actions", "Success Rate"]
 
@@ -182,8 +187,9 @@ def load_predictions(run_dir: str | Path) -> pd.DataFrame:
     """
     path = Path(run_dir) / "frames.csv"
     if not path.is_file():
-        raise FileNotFoundError(f"no predictions: "
-                                f"{path} does not exist (is {run_dir} a `ttclab run` folder?)")
+        raise FileNotFoundError(
+            f"no predictions: {path} does not exist (is {run_dir} a `ttclab run` folder?)"
+        )
     df = pd.read_csv(path)
     missing = [c for c in ("ts_us", "min_ttc_s", "alarm", "primitive_x", "primitive_z") if c not in df]
     if missing:
@@ -373,8 +379,9 @@ def confusion_counts(frames: pd.DataFrame) -> dict[str, int]:
 def action_counts(frames: pd.DataFrame) -> dict[str, int]:
     """TP frames and correct actions among them (m · m_gt > 0; a NaN primitive is never correct)."""
     ev = frames[frames["evaluated"] & frames["gt_positive"] & frames["pred_positive"]]
-    dot = (ev["pred_mx"].to_numpy() * ev["gt_mx"].to_numpy()
-           + ev["pred_mz"].to_numpy() * ev["gt_mz"].to_numpy())
+    dot = (
+        ev["pred_mx"].to_numpy() * ev["gt_mx"].to_numpy() + ev["pred_mz"].to_numpy() * ev["gt_mz"].to_numpy()
+    )
     return {"tp": len(ev), "correct": int(np.sum(np.nan_to_num(dot, nan=-1.0) > 0))}
 
 
@@ -450,8 +457,17 @@ def obstacles_table(frames: pd.DataFrame, gap_frames: int, sequence: str = "") -
                 "first_detection_delay_s": (float(ts[s + hits[0]] - ts[s]) * 1e-6) if len(hits) else np.nan,
             }
         )
-    cols = ["sequence", "obstacle", "start_ts_us", "end_ts_us", "frames", "gt_positive_frames",
-            "pred_positive_frames", "detected", "first_detection_delay_s"]
+    cols = [
+        "sequence",
+        "obstacle",
+        "start_ts_us",
+        "end_ts_us",
+        "frames",
+        "gt_positive_frames",
+        "pred_positive_frames",
+        "detected",
+        "first_detection_delay_s",
+    ]
     return pd.DataFrame(rows, columns=cols)
 
 
@@ -472,8 +488,14 @@ def table_binary(counts: dict[str, dict[str, int]]) -> pd.DataFrame:
 
 
 def _binary_column(c: dict[str, int]) -> list:
-    return [int(c["tp"]), int(c["fp"]), int(c["tn"]), int(c["fn"]),
-            ratio(c["tp"], c["tp"] + c["fp"]), ratio(c["tp"], c["tp"] + c["fn"])]
+    return [
+        int(c["tp"]),
+        int(c["fp"]),
+        int(c["tn"]),
+        int(c["fn"]),
+        ratio(c["tp"], c["tp"] + c["fp"]),
+        ratio(c["tp"], c["tp"] + c["fn"]),
+    ]
 
 
 def table_confusion(tp: int, fp: int, tn: int, fn: int) -> pd.DataFrame:
@@ -483,8 +505,10 @@ def table_confusion(tp: int, fp: int, tn: int, fn: int) -> pd.DataFrame:
         return f"{100.0 * n / row:.2f}% ({n})" if row > 0 else f"{NA} ({n})"
 
     return pd.DataFrame(
-        {"Pred Positive": [cell(tp, tp + fn), cell(fp, fp + tn)],
-         "Pred Negative": [cell(fn, tp + fn), cell(tn, fp + tn)]},
+        {
+            "Pred Positive": [cell(tp, tp + fn), cell(fp, fp + tn)],
+            "Pred Negative": [cell(fn, tp + fn), cell(tn, fp + tn)],
+        },
         index=["Actual Positive", "Actual Negative"],
     )
 
@@ -519,9 +543,13 @@ def evaluate_frames(per_sequence: dict[str, pd.DataFrame], conf: EvalConfig | No
     t3 = table_actions(ac)
     obstacles = pd.concat(obs, ignore_index=True) if obs else pd.DataFrame()
     osum = pd.DataFrame(
-        {name: {"obstacles": int((obstacles["sequence"] == name).sum()),
-                "detected": int(obstacles.loc[obstacles["sequence"] == name, "detected"].sum())}
-         for name in per_sequence}
+        {
+            name: {
+                "obstacles": int((obstacles["sequence"] == name).sum()),
+                "detected": int(obstacles.loc[obstacles["sequence"] == name, "detected"].sum()),
+            }
+            for name in per_sequence
+        }
     ).T
     osum.loc["Total"] = osum.sum()
     osum = osum.astype(int)
@@ -564,21 +592,43 @@ def format_markdown(table: pd.DataFrame, decimals: int = 2, index_name: str = "M
 
 
 def _tex(s: str) -> str:
-    return (str(s).replace("\\", r"\textbackslash{}").replace("_", r"\_").replace("%", r"\%")
-            .replace("&", r"\&").replace("#", r"\#").replace("<", "$<$").replace(">", "$>$"))
+    return (
+        str(s)
+        .replace("\\", r"\textbackslash{}")
+        .replace("_", r"\_")
+        .replace("%", r"\%")
+        .replace("&", r"\&")
+        .replace("#", r"\#")
+        .replace("<", "$<$")
+        .replace(">", "$>$")
+    )
 
 
-def format_latex(table: pd.DataFrame, caption: str = "", label: str = "", decimals: int = 2,
-                 index_name: str = "Metric") -> str:
+def format_latex(
+    table: pd.DataFrame, caption: str = "", label: str = "", decimals: int = 2, index_name: str = "Metric"
+) -> str:
     """A LaTeX ``tabular`` in the paper's style (``l*{n}{c}``, bold header, \\hline rules)."""
     f = _formatted(table, decimals)
     n = len(f.columns)
-    head = " & ".join([rf"\textbf{{{_tex(index_name)}}}" if index_name else "",
-                       *[rf"\textbf{{{_tex(c)}}}" for c in f.columns]])
+    head = " & ".join(
+        [
+            rf"\textbf{{{_tex(index_name)}}}" if index_name else "",
+            *[rf"\textbf{{{_tex(c)}}}" for c in f.columns],
+        ]
+    )
     body = [" & ".join([_tex(idx), *[_tex(v) for v in row]]) + r" \\" for idx, row in f.iterrows()]
-    lines = [r"\begin{table*}[t]", r"\centering", r"\setlength{\tabcolsep}{3pt}",
-             rf"\begin{{tabular}}{{l*{{{n}}}{{c}}}}", r"\hline", head + r" \\", r"\hline", *body, r"\hline",
-             r"\end{tabular}"]
+    lines = [
+        r"\begin{table*}[t]",
+        r"\centering",
+        r"\setlength{\tabcolsep}{3pt}",
+        rf"\begin{{tabular}}{{l*{{{n}}}{{c}}}}",
+        r"\hline",
+        head + r" \\",
+        r"\hline",
+        *body,
+        r"\hline",
+        r"\end{tabular}",
+    ]
     if caption:
         lines.append(rf"\caption{{{_tex(caption)}}}")
     if label:
@@ -599,21 +649,45 @@ def write_tables(result: EvalResult, out_dir: str | Path, conf: EvalConfig | Non
     d = conf.decimals
     thr = f"{conf.alarm_ttc_s:g}"
     specs = [
-        ("table1_binary", result.table1, "Metric",
-         f"Summary of performance in identifying frames with TTC under {thr} second across all sequences. "
-         "The Total column reports metrics computed from aggregated counts across sequences.",
-         "tab:ttc_binary_performance"),
-        ("table2_confusion", result.table2, "",
-         f"Confusion Matrix for Prediction of Frames with TTC < {thr} s. Percentages are relative to the sum "
-         "across each row.", "tab:confusion_matrix"),
-        ("table3_actions", result.table3, "Metric",
-         "Summary of performance in predicting correct evasive actions for frames across all sequences which "
-         f"were true positives for TTC under {thr} second.", "tab:evasive_action_performance"),
+        (
+            "table1_binary",
+            result.table1,
+            "Metric",
+            f"Summary of performance in identifying frames with TTC under {thr} second across all sequences. "
+            "The Total column reports metrics computed from aggregated counts across sequences.",
+            "tab:ttc_binary_performance",
+        ),
+        (
+            "table2_confusion",
+            result.table2,
+            "",
+            f"Confusion Matrix for Prediction of Frames with TTC < {thr} s. "
+            "Percentages are relative to the sum across each row.",
+            "tab:confusion_matrix",
+        ),
+        (
+            "table3_actions",
+            result.table3,
+            "Metric",
+            "Summary of performance in predicting correct evasive actions for frames across all sequences "
+            f"which were true positives for TTC under {thr} second.",
+            "tab:evasive_action_performance",
+        ),
         ("obstacles_summary", result.obstacle_summary, "Sequence", "Obstacles detected.", "tab:obstacles"),
-        ("failures", result.failures, "Sequence", "Missed positives: no estimate vs wrong estimate.",
-         "tab:failures"),
-        ("counts", result.counts, "Sequence", "Frame counts (frames without ground truth are excluded).",
-         "tab:counts"),
+        (
+            "failures",
+            result.failures,
+            "Sequence",
+            "Missed positives: no estimate vs wrong estimate.",
+            "tab:failures",
+        ),
+        (
+            "counts",
+            result.counts,
+            "Sequence",
+            "Frame counts (frames without ground truth are excluded).",
+            "tab:counts",
+        ),
     ]
     paths: dict[str, Path] = {}
     md = []
@@ -638,8 +712,9 @@ def write_tables(result: EvalResult, out_dir: str | Path, conf: EvalConfig | Non
 # per-keypoint TTC against ground-truth depth + poses (TUM RGB-D: Kinect depth + mocap)
 
 
-def keypoint_ttc_errors(run_dir: str | Path, seq=None, pose_step_us: int = 50_000,
-                        statuses: tuple[int, ...] | None = None) -> pd.DataFrame:
+def keypoint_ttc_errors(
+    run_dir: str | Path, seq=None, pose_step_us: int = 50_000, statuses: tuple[int, ...] | None = None
+) -> pd.DataFrame:
     """Per-keypoint predicted TTC vs the ground truth of the same pixel.
 
     Ground truth (static world, rotation-compensated like the default prediction, DESIGN.md §3): the
@@ -687,8 +762,19 @@ def keypoint_ttc_errors(run_dir: str | Path, seq=None, pose_step_us: int = 50_00
         d = depth[y, x].astype(np.float64)
         r = lift_pixels(uv, d, np.asarray(seq.K), np.asarray(seq.dist))
         ttc_gt = time_to_collision(r, np.broadcast_to(v, r.shape))
-        out.append(pd.DataFrame({"frame": i, "track_id": g["track_id"].to_numpy(), "u": uv[:, 0], "v": uv[:, 1],
-                                 "ttc_s": g["ttc_s"].to_numpy(np.float64), "ttc_gt_s": ttc_gt, "depth_gt_m": d}))
+        out.append(
+            pd.DataFrame(
+                {
+                    "frame": i,
+                    "track_id": g["track_id"].to_numpy(),
+                    "u": uv[:, 0],
+                    "v": uv[:, 1],
+                    "ttc_s": g["ttc_s"].to_numpy(np.float64),
+                    "ttc_gt_s": ttc_gt,
+                    "depth_gt_m": d,
+                }
+            )
+        )
     cols = ["frame", "track_id", "u", "v", "ttc_s", "ttc_gt_s", "depth_gt_m", "rel_error"]
     if not out:
         return pd.DataFrame(columns=cols)
@@ -751,11 +837,18 @@ def add_cli_evaluate_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("runs", nargs="+", help="run folders written by `ttclab run`")
     parser.add_argument("--out", required=True, help="output folder for the tables")
     parser.add_argument("--alarm", type=float, default=EvalConfig.alarm_ttc_s, help="TTC threshold in s")
-    parser.add_argument("--gap-frames", type=int, default=EvalConfig.obstacle_gap_frames,
-                        help="merge ground-truth positive runs separated by at most this many frames")
-    parser.add_argument("--labels", default="groundtruth",
-                        choices=["groundtruth", "truth-static", "truth-true"],
-                        help="label source (truth-* only on synthetic scenes)")
+    parser.add_argument(
+        "--gap-frames",
+        type=int,
+        default=EvalConfig.obstacle_gap_frames,
+        help="merge ground-truth positive runs separated by at most this many frames",
+    )
+    parser.add_argument(
+        "--labels",
+        default="groundtruth",
+        choices=["groundtruth", "truth-static", "truth-true"],
+        help="label source (truth-* only on synthetic scenes)",
+    )
     parser.add_argument("--velocity", default=None, help="LabelConfig.velocity override (e.g. paper-literal)")
     parser.add_argument("--no-ground-rule", action="store_true", help="labels without the ground rule")
     parser.add_argument("--column", default="sequence", choices=["sequence", "run"])
@@ -767,15 +860,22 @@ def cli_evaluate(args: argparse.Namespace) -> int:
         labels["velocity"] = args.velocity
     if args.no_ground_rule:
         labels["ground"] = {"enabled": False}
-    conf = EvalConfig(alarm_ttc_s=args.alarm, obstacle_gap_frames=args.gap_frames, label_source=args.labels,
-                      labels=labels, column=args.column)
+    conf = EvalConfig(
+        alarm_ttc_s=args.alarm,
+        obstacle_gap_frames=args.gap_frames,
+        label_source=args.labels,
+        labels=labels,
+        column=args.column,
+    )
     result = main(conf, args.runs, args.out)
     print(format_markdown(result.table1, conf.decimals))
     print(format_markdown(result.table2, conf.decimals, ""))
     print(format_markdown(result.table3, conf.decimals))
     h = result.headline()
-    print(f"obstacles detected: {h['obstacles_detected']} of {h['obstacles']}; missed positives: "
-          f"{h['fn_no_estimate']} without any estimate, {h['fn_wrong_estimate']} with a wrong estimate; "
-          f"{h['frames_without_gt']} frames without ground truth excluded")
+    print(
+        f"obstacles detected: {h['obstacles_detected']} of {h['obstacles']}; missed positives: "
+        f"{h['fn_no_estimate']} without any estimate, {h['fn_wrong_estimate']} with a wrong estimate; "
+        f"{h['frames_without_gt']} frames without ground truth excluded"
+    )
     print(f"tables written to {args.out}")
     return 0

@@ -1098,12 +1098,36 @@ class SequenceStats:
         }
 
 
+def _manager_track_lengths(
+    frontend: FrontEnd, feats: list[Features], lag1: list[Matches], lags: tuple[int, ...]
+) -> np.ndarray:
+    """Track lengths from ``ttclab.tracking.TrackManager`` fed multi-lag matches (no depth: ids only)."""
+    from ttclab.tracking import TrackingConfig, TrackManager
+
+    tm = TrackManager(TrackingConfig(max_lag=max(lags)))
+    K = np.array([[100.0, 0, 0], [0, 100.0, 0], [0, 0, 1]])  # unused: no depth, nothing is lifted
+    ids = []
+    for n, f in enumerate(feats):
+        matches = {1: lag1[n - 1].pairs} if n >= 1 else {}
+        for lag in lags[1:]:
+            if n >= lag:
+                matches[lag] = frontend.match(feats[n - lag], f).pairs
+        fr = tm.update(1_000_000 + 40_000 * n, f.keypoints, np.full(len(f), np.nan), matches, K)
+        ids.append(fr.track_ids)
+    all_ids = np.concatenate(ids) if ids else np.zeros(0, np.int64)
+    if len(all_ids) == 0:
+        return np.zeros(0, np.int64)
+    _, counts = np.unique(all_ids, return_counts=True)
+    return counts.astype(np.int64)
+
+
 def sequence_statistics(
     frontend: FrontEnd,
     frames: Sequence[np.ndarray],
     object_ids: Sequence[np.ndarray] | None = None,
     cell_px: int = 32,
     progress: bool = False,
+    lags: Sequence[int] = (1,),
 ) -> SequenceStats:
     """Run a front-end over consecutive frames: timings, lag-1 matches, coverage, track lengths.
 
@@ -1114,6 +1138,10 @@ def sequence_statistics(
             objects) for obstacle coverage.
         cell_px: coverage grid cell size (pixels).
         progress: show a tqdm bar.
+        lags: match lags for the track lengths. ``(1,)`` chains consecutive matches
+            (``track_lengths``); with more lags (e.g. ``(1, 2)``, bridging one missed frame) the extra
+            matches are computed too and the tracks are chained by ``ttclab.tracking.TrackManager``
+            (length = number of frames a track was observed in).
 
     Returns:
         ``SequenceStats``.
@@ -1145,7 +1173,13 @@ def sequence_statistics(
             cov_obj.append(match_coverage(kp, size, cell_px, region=np.asarray(object_ids[k]) >= 1))
         else:
             cov_obj.append(float("nan"))
-    lengths = track_lengths([m.pairs for m in matches], [len(f) for f in feats])
+    lags = tuple(sorted({int(x) for x in lags}))
+    if not lags or lags[0] != 1:
+        raise FeatureError(f"sequence_statistics: lags must include 1, got {lags}")
+    if lags == (1,):
+        lengths = track_lengths([m.pairs for m in matches], [len(f) for f in feats])
+    else:
+        lengths = _manager_track_lengths(frontend, feats, matches, lags)
     return SequenceStats(
         frontend.name,
         feats,

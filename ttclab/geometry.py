@@ -140,8 +140,9 @@ def project_points(
     front = z > 1e-9
     if front.any():
         if dist is None or not np.any(np.asarray(dist)):
-            p = points[front] / z[front, None]
-            uv[front] = (p @ K.T)[:, :2]
+            p = points[front]
+            uv[front, 0] = K[0, 0] * p[:, 0] / p[:, 2] + K[0, 1] * p[:, 1] / p[:, 2] + K[0, 2]
+            uv[front, 1] = K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]
         else:
             proj, _ = cv2.projectPoints(
                 points[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), K, np.asarray(dist, np.float64)
@@ -153,7 +154,9 @@ def project_points(
 def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Apply a 4×4 rigid transform to (N, 3) points (``T @ [p; 1]``)."""
     points = np.asarray(points, dtype=np.float64)
-    return points @ T[:3, :3].T + T[:3, 3]
+    R = T[:3, :3]
+    # column arithmetic: a BLAS matmul with an inner dimension of 3 is ~8x slower here
+    return points[..., 0:1] * R[:, 0] + points[..., 1:2] * R[:, 1] + points[..., 2:3] * R[:, 2] + T[:3, 3]
 
 
 def least_squares_velocity(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -274,8 +277,9 @@ def relative_trajectories(
     points_cam = np.asarray(points_cam, dtype=np.float64)
     s = np.asarray(s, dtype=np.float64)
     R = np.asarray(R, dtype=np.float64)
-    A = np.einsum("ba,kbc->kac", R[ref], R) * s[:, None, None]  # R_nᵀ R_k s_k, (W, 3, 3)
-    return np.einsum("kac,mkc->mka", A, points_cam)
+    A = (R[ref].T[None] @ R) * s[:, None, None]  # R_nᵀ R_k s_k, (W, 3, 3)
+    # batched matmul over frames (much faster than einsum here): (W, M, 3) @ (W, 3, 3)
+    return np.matmul(points_cam.transpose(1, 0, 2), A.transpose(0, 2, 1)).transpose(1, 0, 2)
 
 
 def landmark_trajectories(
@@ -296,7 +300,8 @@ def landmark_trajectories(
     landmarks = np.asarray(landmarks, dtype=np.float64)
     d = landmarks[:, None, :] - np.asarray(t, dtype=np.float64)[None]  # (M, W, 3)
     if ref is None:
-        return np.einsum("kba,mkb->mka", R, d) / np.asarray(s, dtype=np.float64)[None, :, None]
+        own = np.matmul(d.transpose(1, 0, 2), np.asarray(R, dtype=np.float64)).transpose(1, 0, 2)  # R_kᵀ d
+        return own / np.asarray(s, dtype=np.float64)[None, :, None]
     return d @ np.asarray(R, dtype=np.float64)[ref]
 
 

@@ -83,10 +83,27 @@ def _ttclab_version() -> str:
     except PackageNotFoundError:
         return "unknown"
 
+
 FRAME_COLUMNS = [
-    "frame", "ts_us", "min_ttc_s", "alarm", "primitive_x", "primitive_z", "chosen_track", "n_keypoints",
-    "n_matches", "n_tracks_ba", "n_inliers", "n_ground", "n_ttc_valid", "certified", "lambda_min",
-    "duality_gap", "sba_rank", "sba_fallback", "reason",
+    "frame",
+    "ts_us",
+    "min_ttc_s",
+    "alarm",
+    "primitive_x",
+    "primitive_z",
+    "chosen_track",
+    "n_keypoints",
+    "n_matches",
+    "n_tracks_ba",
+    "n_inliers",
+    "n_ground",
+    "n_ttc_valid",
+    "certified",
+    "lambda_min",
+    "duality_gap",
+    "sba_rank",
+    "sba_fallback",
+    "reason",
 ]
 STAGES = ["read", "depth", "detect", "match", "track", "ground", "sba", "ttc"]
 KEYPOINT_COLUMNS = ["frame", "ts_us", "track_id", "u", "v", "depth_m", "status", "ttc_s"]
@@ -114,6 +131,9 @@ class PipelineConfig:
         decision: the TTC decision (lifting, rotation compensation, use of the SBA, CPA / alarm thresholds).
         ground: traversable-ground rule for the predictions (plane fitted to the predicted depth of the
             lower image; ``enabled=False`` in the paper preset).
+        hybrid_lifting: with per-observation lifting, BA inliers take the static-landmark trajectory
+            (ego-motion from the SBA, window-averaged depth) and only BA outliers (movers) their own
+            per-observation one (:func:`merge_decisions`).
         sba_fallback: when the SBA has no estimate (e.g. fewer than ``sba.min_tracks`` tracks close to an
             obstacle that fills the view), decide on the raw lifted points (``use_sba=False``) instead
             of reporting no estimate; frames.csv marks such frames (``sba_fallback``). Off in the paper
@@ -142,6 +162,7 @@ class PipelineConfig:
     sba: SBAConfig = field(default_factory=SBAConfig)
     decision: DecisionConfig = field(default_factory=DecisionConfig)
     ground: GroundConfig = field(default_factory=lambda: GroundConfig(enabled=True, source="fit"))
+    hybrid_lifting: bool = False
     sba_fallback: bool = True
     match_filter: bool = True
     match_filter_k: int = 8
@@ -157,7 +178,9 @@ class PipelineConfig:
 
     def __post_init__(self) -> None:
         if self.depth_sample not in ("nearest", "median3"):
-            raise ValueError(f"PipelineConfig.depth_sample must be 'nearest' or 'median3', got {self.depth_sample!r}")
+            raise ValueError(
+                f"PipelineConfig.depth_sample must be 'nearest' or 'median3', got {self.depth_sample!r}"
+            )
         if self.chunk_frames < 1:
             raise ValueError(f"PipelineConfig.chunk_frames must be >= 1, got {self.chunk_frames}")
         lags = tuple(int(x) for x in self.features.match_lags)
@@ -190,13 +213,26 @@ class PipelineConfig:
             # metric depth: a scale prior keeps the SBA from shrinking later frames to absorb bad
             # correspondences (a fronto-parallel wall is otherwise nearly scale-degenerate)
             sba = dataclasses.replace(be.sba, scale_prior_lambda=1.0)
-            conf = cls(name="default", features=FeatureConfig(match_lags=(1, 2)), tracking=be.tracking,
-                       sba=sba, decision=dataclasses.replace(be.decision, sba=sba),
-                       ground=GroundConfig(enabled=True, source="fit"), match_filter=True)
+            conf = cls(
+                name="default",
+                features=FeatureConfig(match_lags=(1, 2)),
+                tracking=be.tracking,
+                sba=sba,
+                decision=dataclasses.replace(be.decision, sba=sba),
+                ground=GroundConfig(enabled=True, source="fit"),
+                match_filter=True,
+            )
         else:
-            conf = cls(name="paper", features=FeatureConfig(match_lags=(1,)), tracking=be.tracking,
-                       sba=be.sba, decision=be.decision, ground=GroundConfig(enabled=False), match_filter=False,
-                       sba_fallback=False)
+            conf = cls(
+                name="paper",
+                features=FeatureConfig(match_lags=(1,)),
+                tracking=be.tracking,
+                sba=be.sba,
+                decision=be.decision,
+                ground=GroundConfig(enabled=False),
+                match_filter=False,
+                sba_fallback=False,
+            )
         return conf.replace(**overrides) if overrides else conf
 
     # ---- (de)serialisation
@@ -212,8 +248,11 @@ class PipelineConfig:
     def save(self, path: str | Path) -> Path:
         """Write as YAML (``.yaml``/``.yml``) or JSON (``.json``)."""
         path = Path(path)
-        text = (json.dumps(self.to_dict(), indent=2) if path.suffix == ".json"
-                else yaml.safe_dump(self.to_dict(), sort_keys=False))
+        text = (
+            json.dumps(self.to_dict(), indent=2)
+            if path.suffix == ".json"
+            else yaml.safe_dump(self.to_dict(), sort_keys=False)
+        )
         _atomic_write_text(path, text)
         return path
 
@@ -224,7 +263,9 @@ class PipelineConfig:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"pipeline config {path} does not exist")
-        d = (json.loads(path.read_text()) if path.suffix == ".json" else yaml.safe_load(path.read_text())) or {}
+        d = (
+            json.loads(path.read_text()) if path.suffix == ".json" else yaml.safe_load(path.read_text())
+        ) or {}
         if not isinstance(d, dict):
             raise ValueError(f"{path}: expected a mapping of PipelineConfig fields, got {type(d).__name__}")
         preset = d.pop("preset", None)
@@ -359,8 +400,14 @@ def sample_depth(depth_m: np.ndarray, uv: np.ndarray, mode: str = "nearest") -> 
     return out
 
 
-def filter_matches_motion(kp_prev: np.ndarray, kp_cur: np.ndarray, pairs: np.ndarray, k: int = 8,
-                          tol_px: float = 8.0, tol_rel: float = 0.5) -> np.ndarray:
+def filter_matches_motion(
+    kp_prev: np.ndarray,
+    kp_cur: np.ndarray,
+    pairs: np.ndarray,
+    k: int = 8,
+    tol_px: float = 8.0,
+    tol_rel: float = 0.5,
+) -> np.ndarray:
     """Drop matches whose image motion disagrees with their neighbours' (motion smoothness).
 
     A correct match moves like the matches around it (Bian et al., "GMS: Grid-based Motion Statistics
@@ -415,16 +462,26 @@ class FeatureCache:
             return None
         with np.load(path) as z:
             extra = {k[6:]: z[k] for k in z.files if k.startswith("extra_")}
-            return Features(z["keypoints"], z["descriptors"], z["scores"], tuple(int(v) for v in z["image_size"]),
-                            extra=extra, gray=z["gray"] if "gray" in z.files else None)
+            return Features(
+                z["keypoints"],
+                z["descriptors"],
+                z["scores"],
+                tuple(int(v) for v in z["image_size"]),
+                extra=extra,
+                gray=z["gray"] if "gray" in z.files else None,
+            )
 
     def put(self, ts_us: int, f: Features) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
         path = self.folder / f"{int(ts_us)}.npz"
         tmp = self.folder / f"{int(ts_us)}.tmp.npz"
-        arrays = {"keypoints": f.keypoints, "descriptors": f.descriptors, "scores": f.scores,
-                  "image_size": np.asarray(f.image_size, np.int64),
-                  **{f"extra_{k}": np.asarray(v) for k, v in (f.extra or {}).items()}}
+        arrays = {
+            "keypoints": f.keypoints,
+            "descriptors": f.descriptors,
+            "scores": f.scores,
+            "image_size": np.asarray(f.image_size, np.int64),
+            **{f"extra_{k}": np.asarray(v) for k, v in (f.extra or {}).items()},
+        }
         if getattr(f, "gray", None) is not None:
             arrays["gray"] = f.gray
         np.savez(tmp, **arrays)
@@ -435,8 +492,9 @@ def sequence_identity(seq) -> str:
     """A short id of the sequence's files (resolved path + file sizes and mtimes): two scenes that share a
     name (e.g. regenerated synthetic scenes in different folders) never share cache entries."""
     p = Path(str(seq.path)).resolve()
-    files = sorted(p.glob("*")) if p.is_dir() else sorted(p.parent.glob(p.name + "*")) if not p.is_file() \
-        else [p]
+    files = (
+        sorted(p.glob("*")) if p.is_dir() else sorted(p.parent.glob(p.name + "*")) if not p.is_file() else [p]
+    )
     stats = [(f.name, f.stat().st_size, f.stat().st_mtime_ns) for f in files if f.is_file()]
     return hashlib.sha1(json.dumps([str(p), stats]).encode()).hexdigest()[:10]
 
@@ -453,8 +511,14 @@ def _depth_backend(conf: PipelineConfig, seq):
 def _depth_key(conf: PipelineConfig) -> str:
     """Cache key of the depth maps: back-end name + hash of its options (different noise levels must not
     share entries)."""
-    sub = {"sensor": "sensor", "stereo-sgbm": "stereo", "simulated-monocular": "simulated", "onnx": "onnx",
-           "depth-anything-v2": "depth_anything", "unidepth": "unidepth"}.get(conf.depth)
+    sub = {
+        "sensor": "sensor",
+        "stereo-sgbm": "stereo",
+        "simulated-monocular": "simulated",
+        "onnx": "onnx",
+        "depth-anything-v2": "depth_anything",
+        "unidepth": "unidepth",
+    }.get(conf.depth)
     opts = dataclasses.asdict(getattr(conf.depth_conf, sub)) if sub else {}
     if conf.depth == "simulated-monocular":
         opts["_sensor"] = dataclasses.asdict(conf.depth_conf.sensor)
@@ -483,8 +547,9 @@ class _Runner:
         self.depth = _depth_backend(conf, seq)
         self.fcache = None
         if conf.cache_dir is not None and conf.cache_features:
-            self.fcache = FeatureCache(conf.cache_dir, f"{seq.name}_{sequence_identity(seq)}", conf.frontend,
-                                       conf.features)
+            self.fcache = FeatureCache(
+                conf.cache_dir, f"{seq.name}_{sequence_identity(seq)}", conf.frontend, conf.features
+            )
         self.K = np.asarray(seq.K, np.float64)
         self.dist = np.asarray(seq.dist, np.float64) if seq.dist is not None else None
         self.lags = tuple(int(x) for x in conf.features.match_lags)
@@ -524,9 +589,17 @@ class _Runner:
         matches = match_to_history(self.frontend, state.history, feats, self.lags)
         if conf.match_filter:
             tol = conf.match_filter_px * self.image_size[0] / 320.0
-            matches = {lag: filter_matches_motion(state.history[-lag].keypoints, feats.keypoints, pr,
-                                                  conf.match_filter_k, tol, conf.match_filter_rel)
-                       for lag, pr in matches.items()}
+            matches = {
+                lag: filter_matches_motion(
+                    state.history[-lag].keypoints,
+                    feats.keypoints,
+                    pr,
+                    conf.match_filter_k,
+                    tol,
+                    conf.match_filter_rel,
+                )
+                for lag, pr in matches.items()
+            }
         ms["match"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()
@@ -554,10 +627,15 @@ class _Runner:
         ms["sba"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()
-        dec = _decide(win, conf.decision, sba_res, ground_ids)
+        dec = _decide(win, conf.decision, sba_res, ground_ids, hybrid=conf.hybrid_lifting)
         fallback = False
-        if (conf.sba_fallback and sba_res is not None and not sba_res.ok and win.n_tracks
-                and conf.decision.lifting == "per-observation"):
+        if (
+            conf.sba_fallback
+            and sba_res is not None
+            and not sba_res.ok
+            and win.n_tracks
+            and conf.decision.lifting == "per-observation"
+        ):
             # too few tracks for the SBA: raw lifted points (no de-rotation) beat no estimate at all
             raw = dataclasses.replace(conf.decision, use_sba=False)
             dec = _decide(win, raw, None, ground_ids)
@@ -586,10 +664,55 @@ class _Runner:
         return fit_ground_plane(pts, self.conf.ground, lower_mask=lower)
 
 
-def _decide(win, dconf, sba_res, ground_ids: np.ndarray):
-    """ttc_for_window with the ground tracks excluded from the decision (they still served the SBA)."""
+def _decide(win, dconf, sba_res, ground_ids: np.ndarray, hybrid: bool = False):
+    """ttc_for_window with the ground tracks excluded from the decision (they still served the SBA).
+
+    ``hybrid``: BA inliers (static world) take the static-landmark trajectory — their relative motion is the
+    ego-motion the SBA estimated from all tracks, and the landmark averages the window's depth noise — while
+    BA outliers (independently moving points, or bad depth) keep their own per-observation trajectory.
+    """
     exclude = np.isin(win.track_ids, ground_ids) if len(ground_ids) else None
-    return ttc_for_window(win, dconf, sba_res, exclude=exclude)
+    dec = ttc_for_window(win, dconf, sba_res, exclude=exclude)
+    if not hybrid or sba_res is None or not sba_res.ok or not dec.has_estimate:
+        return dec
+    static = ttc_for_window(
+        win, dataclasses.replace(dconf, lifting="static-landmark"), sba_res, exclude=exclude
+    )
+    if not static.has_estimate:
+        return dec
+    return merge_decisions(static, dec, np.asarray(sba_res.inliers, bool), dconf.geometry)
+
+
+def merge_decisions(static, moving, use_static: np.ndarray, geometry):
+    """Per track, take ``static``'s TTC / CPA / status where ``use_static`` else ``moving``'s; then the frame
+    minimum, chosen track, primitive and alarm of the merged tracks (same window, same track order)."""
+    from ttclab.geometry import motion_primitive
+
+    pick = np.asarray(use_static, bool)
+    status = np.where(pick, static.status, moving.status).astype(np.int8)
+    status[status == Status.MIN_TTC] = Status.TTC_VALID
+    ttc_s = np.where(pick, static.ttc_s, moving.ttc_s)
+    cpa = np.where(pick[:, None], static.cpa, moving.cpa)
+    usable = np.flatnonzero(status == Status.TTC_VALID)
+    if len(usable):
+        best = usable[np.argmin(ttc_s[usable])]
+        status[best] = Status.MIN_TTC
+        min_ttc, chosen = float(ttc_s[best]), int(moving.track_ids[best])
+        prim = motion_primitive(cpa[best], geometry.tie_cpa_m)
+    else:
+        min_ttc, chosen, prim = float("inf"), -1, np.full(2, np.nan)
+    return dataclasses.replace(
+        moving,
+        status=status,
+        ttc_s=ttc_s,
+        cpa=cpa,
+        velocity=np.where(pick[:, None], static.velocity, moving.velocity),
+        position=np.where(pick[:, None], static.position, moving.position),
+        min_ttc_s=min_ttc,
+        chosen_track_id=chosen,
+        primitive=prim,
+        alarm=bool(min_ttc < geometry.alarm_ttc_s),
+    )
 
 
 def _records(i, ts, feats, d_kp, tf, win, dec, sba_res, ground_ids, matches, conf):
@@ -629,16 +752,18 @@ def _records(i, ts, feats, d_kp, tf, win, dec, sba_res, ground_ids, matches, con
         hit = dec_ids[order][pos] == tids
         status[hit] = dst[order][pos[hit]]
         ttc_kp[hit] = np.asarray(dec.ttc_s, np.float64)[order][pos[hit]]
-    kp = pd.DataFrame({
-        "frame": np.full(len(tids), i, np.int64),
-        "ts_us": np.full(len(tids), ts, np.int64),
-        "track_id": tids,
-        "u": np.asarray(feats.keypoints, np.float32)[:, 0] if len(tids) else np.zeros(0, np.float32),
-        "v": np.asarray(feats.keypoints, np.float32)[:, 1] if len(tids) else np.zeros(0, np.float32),
-        "depth_m": np.asarray(d_kp, np.float32),
-        "status": status.astype(np.int8),
-        "ttc_s": ttc_kp.astype(np.float32),
-    })
+    kp = pd.DataFrame(
+        {
+            "frame": np.full(len(tids), i, np.int64),
+            "ts_us": np.full(len(tids), ts, np.int64),
+            "track_id": tids,
+            "u": np.asarray(feats.keypoints, np.float32)[:, 0] if len(tids) else np.zeros(0, np.float32),
+            "v": np.asarray(feats.keypoints, np.float32)[:, 1] if len(tids) else np.zeros(0, np.float32),
+            "depth_m": np.asarray(d_kp, np.float32),
+            "status": status.astype(np.int8),
+            "ttc_s": ttc_kp.astype(np.float32),
+        }
+    )
     return rec, kp
 
 
@@ -647,12 +772,23 @@ def _records(i, ts, feats, d_kp, tf, win, dec, sba_res, ground_ids, matches, con
 
 
 def _seq_meta(seq, seq_path) -> dict:
-    return {"sequence": str(Path(seq_path).resolve()) if Path(str(seq_path)).exists() else str(seq_path),
-            "sequence_name": seq.name, "kind": seq.kind, "n_frames": len(seq)}
+    return {
+        "sequence": str(Path(seq_path).resolve()) if Path(str(seq_path)).exists() else str(seq_path),
+        "sequence_name": seq.name,
+        "kind": seq.kind,
+        "n_frames": len(seq),
+    }
 
 
-def main(conf: PipelineConfig, seq_path: str | Path, out_dir: str | Path, *, frames: int | None = None,
-         stop_after: int | None = None, overwrite: bool = False) -> Path:
+def main(
+    conf: PipelineConfig,
+    seq_path: str | Path,
+    out_dir: str | Path,
+    *,
+    frames: int | None = None,
+    stop_after: int | None = None,
+    overwrite: bool = False,
+) -> Path:
     """Run the pipeline on one sequence and write ``frames.csv`` / ``keypoints.parquet`` into ``out_dir``.
 
     Args:
@@ -682,8 +818,8 @@ def main(conf: PipelineConfig, seq_path: str | Path, out_dir: str | Path, *, fra
         same = meta.get("config_digest") == digest and meta.get("frames_requested") == n_total
         if not same and not overwrite:
             raise ValueError(
-                f"{out} holds a run of another configuration or frame range (config {meta.get('config_digest')} "
-                f"vs {digest}); use another --out folder or overwrite=True"
+                f"{out} holds a run of another configuration or frame range (config "
+                f"{meta.get('config_digest')} vs {digest}); use another --out folder or overwrite=True"
             )
         if same and meta.get("status") == "complete" and (out / "frames.csv").is_file():
             log.info("%s: already complete, skipped", out)
@@ -693,8 +829,15 @@ def main(conf: PipelineConfig, seq_path: str | Path, out_dir: str | Path, *, fra
             for f in ("frames.csv", "keypoints.parquet"):
                 (out / f).unlink(missing_ok=True)
     conf.save(out / "config.yaml")
-    meta = {**_seq_meta(seq, seq_path), "config_name": conf.name, "config_digest": digest,
-            "frames_requested": n_total, "status": "running", "frames_done": 0, "ttclab_version": _ttclab_version()}
+    meta = {
+        **_seq_meta(seq, seq_path),
+        "config_name": conf.name,
+        "config_digest": digest,
+        "frames_requested": n_total,
+        "status": "running",
+        "frames_done": 0,
+        "ttclab_version": _ttclab_version(),
+    }
     _atomic_write_text(meta_path, json.dumps(meta, indent=2))
 
     runner = _Runner(conf, seq)
@@ -713,8 +856,14 @@ def main(conf: PipelineConfig, seq_path: str | Path, out_dir: str | Path, *, fra
     else:
         state = runner.new_state()
     done_here = 0
-    bar = tqdm(total=n_total, initial=state.next_frame, desc=f"ttc {seq.name} [{conf.name}]", unit="frame",
-               disable=not conf.progress, leave=False)
+    bar = tqdm(
+        total=n_total,
+        initial=state.next_frame,
+        desc=f"ttc {seq.name} [{conf.name}]",
+        unit="frame",
+        disable=not conf.progress,
+        leave=False,
+    )
     try:
         while state.next_frame < n_total:
             start = state.next_frame
@@ -735,7 +884,9 @@ def main(conf: PipelineConfig, seq_path: str | Path, out_dir: str | Path, *, fra
             if conf.write_keypoints:
                 kdf = pd.concat(kps, ignore_index=True) if kps else pd.DataFrame(columns=KEYPOINT_COLUMNS)
                 kdf.to_parquet(work / f"keypoints_{start:06d}.parquet.tmp", index=False)
-                os.replace(work / f"keypoints_{start:06d}.parquet.tmp", work / f"keypoints_{start:06d}.parquet")
+                os.replace(
+                    work / f"keypoints_{start:06d}.parquet.tmp", work / f"keypoints_{start:06d}.parquet"
+                )
             _atomic_pickle(ckpt, state)
             meta["frames_done"] = state.next_frame
             _atomic_write_text(meta_path, json.dumps(meta, indent=2))
@@ -754,8 +905,11 @@ def main(conf: PipelineConfig, seq_path: str | Path, out_dir: str | Path, *, fra
 
 def _assemble(out: Path, work: Path, conf: PipelineConfig) -> None:
     chunks = sorted(work.glob("frames_*.csv"))
-    df = pd.concat([pd.read_csv(p, keep_default_na=False, na_values=[""]) for p in chunks], ignore_index=True) \
-        if chunks else pd.DataFrame(columns=FRAME_COLUMNS)
+    df = (
+        pd.concat([pd.read_csv(p, keep_default_na=False, na_values=[""]) for p in chunks], ignore_index=True)
+        if chunks
+        else pd.DataFrame(columns=FRAME_COLUMNS)
+    )
     df["reason"] = df["reason"].fillna("")
     cols = [c for c in FRAME_COLUMNS if c in df] + [c for c in df if c not in FRAME_COLUMNS]
     tmp = out / "frames.csv.tmp"
@@ -764,8 +918,11 @@ def _assemble(out: Path, work: Path, conf: PipelineConfig) -> None:
     os.replace(tmp, out / "frames.csv")
     if conf.write_keypoints:
         kch = sorted(work.glob("keypoints_*.parquet"))
-        kdf = pd.concat([pd.read_parquet(p) for p in kch], ignore_index=True) if kch else \
-            pd.DataFrame(columns=KEYPOINT_COLUMNS)
+        kdf = (
+            pd.concat([pd.read_parquet(p) for p in kch], ignore_index=True)
+            if kch
+            else pd.DataFrame(columns=KEYPOINT_COLUMNS)
+        )
         kdf.to_parquet(out / "keypoints.parquet.tmp", index=False)
         os.replace(out / "keypoints.parquet.tmp", out / "keypoints.parquet")
 
@@ -788,9 +945,17 @@ def _run_one(args) -> str:
     return str(main(PipelineConfig.from_dict(conf_dict), seq_path, out_dir, frames=frames))
 
 
-def run_many(conf: PipelineConfig, seq_paths, out_root: str | Path, *, jobs: int = 1,
-             executor: str = "process", scheduler: str | None = None, frames: int | None = None,
-             names: list[str] | None = None) -> list[Path]:
+def run_many(
+    conf: PipelineConfig,
+    seq_paths,
+    out_root: str | Path,
+    *,
+    jobs: int = 1,
+    executor: str = "process",
+    scheduler: str | None = None,
+    frames: int | None = None,
+    names: list[str] | None = None,
+) -> list[Path]:
     """Run the pipeline on several sequences, in parallel.
 
     Args:
@@ -841,8 +1006,9 @@ def _run_dask(tasks, jobs: int, scheduler) -> list[str]:
     elif scheduler:
         client, own = Client(scheduler), True
     else:
-        cluster = LocalCluster(n_workers=max(1, jobs), threads_per_worker=1, processes=jobs > 1,
-                               dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=max(1, jobs), threads_per_worker=1, processes=jobs > 1, dashboard_address=None
+        )
         client, own = Client(cluster), True
     try:
         futures = client.map(_run_one, tasks, pure=False)
@@ -864,9 +1030,19 @@ def _value_label(v) -> str:
     return "".join(c if c.isalnum() or c in "-._" else "_" for c in s)[:40]
 
 
-def sweep(base_conf: PipelineConfig, param: str, values, seq_paths, out_root: str | Path,
-          eval_conf=None, *, jobs: int = 1, executor: str = "process", frames: int | None = None,
-          extra: dict | None = None) -> pd.DataFrame:
+def sweep(
+    base_conf: PipelineConfig,
+    param: str,
+    values,
+    seq_paths,
+    out_root: str | Path,
+    eval_conf=None,
+    *,
+    jobs: int = 1,
+    executor: str = "process",
+    frames: int | None = None,
+    extra: dict | None = None,
+) -> pd.DataFrame:
     """Run an ablation: one pipeline run per value of one (dotted) parameter, evaluated on all sequences.
 
     Args:
@@ -897,46 +1073,108 @@ def sweep(base_conf: PipelineConfig, param: str, values, seq_paths, out_root: st
         conf = base_conf.replace(**(extra or {}), **dict(zip(keys, vals)))
         run_root = Path(out_root) / f"{param.replace('+', '_')}={_value_label(v)}"
         runs = run_many(conf, seq_paths, run_root, jobs=jobs, executor=executor, frames=frames)
-        ev_conf = dataclasses.replace(eval_conf, label_cache_dir=eval_conf.label_cache_dir
-                                      or str(Path(out_root) / "_labels"))
+        ev_conf = dataclasses.replace(
+            eval_conf, label_cache_dir=eval_conf.label_cache_dir or str(Path(out_root) / "_labels")
+        )
         res = evaluate.main(ev_conf, runs, run_root / "_eval")
         ms = pd.concat([pd.read_csv(r / "frames.csv", usecols=["ms_total"]) for r in runs])["ms_total"]
-        rows.append({"param": param, "value": v if not isinstance(v, (list, tuple)) else str(v),
-                     **res.headline(), "ms_per_frame": float(ms.median())})
+        rows.append(
+            {
+                "param": param,
+                "value": v if not isinstance(v, (list, tuple)) else str(v),
+                **res.headline(),
+                "ms_per_frame": float(ms.median()),
+            }
+        )
     return pd.DataFrame(rows)
+
+
+# --------------------------------------------------------------------------------------------------------
+# synthetic scene sets (notebooks, demo, benchmarks)
+
+
+def _synth_one(args) -> str:
+    from ttclab import synthetic
+
+    preset, seed, overrides, folder = args
+    conf = synthetic.preset_config(preset, seed=seed, **{"progress": False, **overrides})
+    return str(synthetic.main(conf, folder))
+
+
+def synthesize_scenes(specs, root: str | Path, *, jobs: int = 1, **overrides) -> list[Path]:
+    """Generate (or reuse) synthetic scenes with ``ttclab.synthetic``, in parallel processes.
+
+    Args:
+        specs: ``[(preset, seed), ...]`` or ``(preset, seed, {overrides of this scene})``.
+        root: scenes go to ``root/<preset>_s<seed>_<hash of overrides>``; a folder that already holds a
+            finished scene (its ``*_truth.h5``) is reused.
+        jobs: parallel processes.
+        **overrides: SyntheticConfig fields for every scene (duration_s, resolution_scale, speed_mps, ...).
+
+    Returns:
+        the scene folders, in the order of ``specs``.
+    """
+    tasks, out = [], []
+    for spec in specs:
+        preset, seed = spec[0], int(spec[1])
+        over = {**overrides, **(spec[2] if len(spec) > 2 else {})}
+        tag = hashlib.sha1(json.dumps(over, sort_keys=True, default=str).encode()).hexdigest()[:6]
+        folder = Path(root) / f"{preset}_s{seed}_{tag}"
+        out.append(folder)
+        if not (folder.is_dir() and any(folder.glob("*_truth.h5"))):
+            tasks.append((preset, seed, over, str(folder)))
+    if tasks:
+        if jobs <= 1 or len(tasks) == 1:
+            for t in tasks:
+                _synth_one(t)
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as ex:
+                list(ex.map(_synth_one, tasks))
+    return out
 
 
 # --------------------------------------------------------------------------------------------------------
 # demo: the main job on embedded data
 
 
-def demo(out_dir: str | Path, *, presets=("wall-approach", "forest", "crossing-pedestrian"), seeds=(1, 2),
-         duration_s: float | None = None, jobs: int = 1, frontend: str | None = None,
-         depth: str | None = None) -> dict:
+DEMO_SCENES = (
+    ("wall-approach", 1, {"speed_mps": 2.0, "duration_s": 5.5}),
+    ("forest", 1, {"duration_s": 7.0}),
+    ("crossing-pedestrian", 1, {"duration_s": 6.0}),
+)
+
+
+def demo(
+    out_dir: str | Path,
+    *,
+    scenes=DEMO_SCENES,
+    duration_s: float | None = None,
+    jobs: int = 2,
+    frontend: str | None = None,
+    depth: str | None = None,
+) -> dict:
     """Synthesize a small set of scenes, run the ``default`` and ``paper`` configurations, evaluate, report.
 
     Args:
         out_dir: everything goes here: ``scenes/``, ``runs/<config>/<scene>/``, ``eval/<config>/``,
             ``figures/``, ``cache/``, and ``summary.csv`` (headline numbers of both configurations).
-        presets, seeds: synthetic scenes (every preset with every seed).
-        duration_s: optional scene duration override (shorter = faster).
+        scenes: synthetic scenes ``(preset, seed, overrides)`` (default: a short wall approach, forest and
+            crossing pedestrian at 320×200).
+        duration_s: optional duration override of every scene (shorter = faster).
         jobs: parallel processes over scenes.
         frontend, depth: override the front-end / depth back-end of both configurations.
 
     Returns:
         dict config name -> EvalResult headline.
     """
-    from ttclab import evaluate, report, synthetic
+    from ttclab import evaluate, report
 
     out = Path(out_dir)
-    scenes = []
-    for preset in presets:
-        for seed in seeds:
-            over = {"duration_s": duration_s} if duration_s else {}
-            folder = out / "scenes" / f"{preset}_s{seed}"
-            done = list(folder.glob("*_truth.h5")) if folder.is_dir() else []
-            scenes.append(folder if done else synthetic.main(synthetic.preset_config(preset, seed=seed, **over),
-                                                             folder))
+    over = {"duration_s": duration_s} if duration_s else {}
+    scenes = synthesize_scenes(scenes, out / "scenes", jobs=jobs, **over)
     summary = {}
     for name in ("default", "paper"):
         over = {"cache_dir": str(out / "cache")}
@@ -945,8 +1183,7 @@ def demo(out_dir: str | Path, *, presets=("wall-approach", "forest", "crossing-p
         if depth:
             over["depth"] = depth
         conf = PipelineConfig.preset(name, **over)
-        runs = run_many(conf, scenes, out / "runs" / name, jobs=jobs,
-                        names=[Path(s).name for s in scenes])
+        runs = run_many(conf, scenes, out / "runs" / name, jobs=jobs, names=[Path(s).name for s in scenes])
         ev_conf = evaluate.EvalConfig(label_cache_dir=str(out / "labels"))
         res = evaluate.main(ev_conf, runs, out / "eval" / name)
         report.main(runs, out / "eval" / name, out / "figures" / name)
@@ -976,13 +1213,23 @@ def _conf_from_args(args) -> PipelineConfig:
 
 
 def add_cli_run_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("seq", nargs="+", help="sequence(s): M3ED prefix/folder, synthetic scene folder, TUM folder")
+    parser.add_argument(
+        "seq", nargs="+", help="sequence(s): M3ED prefix/folder, synthetic scene folder, TUM folder"
+    )
     parser.add_argument("--out", required=True, help="output folder (one sequence) or root (several)")
     parser.add_argument("--config", help="PipelineConfig YAML/JSON (e.g. configs/paper.yaml)")
-    parser.add_argument("--preset", default="default", choices=["default", "paper"],
-                        help="named configuration when --config is not given")
-    parser.add_argument("--depth", help="depth back-end (sensor, simulated-monocular, stereo-sgbm, cache, ...)")
-    parser.add_argument("--features", help="keypoint front-end (orb, sift, xfeat-lighterglue, aliked-lightglue)")
+    parser.add_argument(
+        "--preset",
+        default="default",
+        choices=["default", "paper"],
+        help="named configuration when --config is not given",
+    )
+    parser.add_argument(
+        "--depth", help="depth back-end (sensor, simulated-monocular, stereo-sgbm, cache, ...)"
+    )
+    parser.add_argument(
+        "--features", help="keypoint front-end (orb, sift, xfeat-lighterglue, aliked-lightglue)"
+    )
     parser.add_argument("--window", type=int, help="sliding-window length in frames")
     parser.add_argument("--frames", type=int, help="only the first N frames")
     parser.add_argument("--cache", help="depth + feature cache folder")
@@ -999,29 +1246,42 @@ def cli_run(args: argparse.Namespace) -> int:
         out = main(conf, args.seq[0], args.out, frames=args.frames, overwrite=args.overwrite)
         outs = [out]
     else:
-        outs = run_many(conf, args.seq, args.out, jobs=args.jobs, executor=args.executor,
-                        scheduler=args.scheduler, frames=args.frames)
+        outs = run_many(
+            conf,
+            args.seq,
+            args.out,
+            jobs=args.jobs,
+            executor=args.executor,
+            scheduler=args.scheduler,
+            frames=args.frames,
+        )
     for o in outs:
         df = pd.read_csv(Path(o) / "frames.csv")
-        print(f"{o}: {len(df)} frames, {int(df['alarm'].sum())} alarms, "
-              f"{int(df['min_ttc_s'].notna().sum())} with an estimate, "
-              f"median {df['ms_total'].median():.1f} ms/frame")
+        print(
+            f"{o}: {len(df)} frames, {int(df['alarm'].sum())} alarms, "
+            f"{int(df['min_ttc_s'].notna().sum())} with an estimate, "
+            f"median {df['ms_total'].median():.1f} ms/frame"
+        )
     return 0
 
 
 def add_cli_demo_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, help="output folder")
-    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--duration", type=float, default=None, help="scene duration override (s)")
     parser.add_argument("--features", default=None)
     parser.add_argument("--depth", default=None)
 
 
 def cli_demo(args: argparse.Namespace) -> int:
-    summary = demo(args.out, duration_s=args.duration, jobs=args.jobs, frontend=args.features, depth=args.depth)
+    summary = demo(
+        args.out, duration_s=args.duration, jobs=args.jobs, frontend=args.features, depth=args.depth
+    )
     for name, h in summary.items():
-        print(f"{name:8s} precision {h['precision']:.2f} recall {h['recall']:.2f} action success "
-              f"{h['action_success']:.2f} obstacles {h['obstacles_detected']}/{h['obstacles']} "
-              f"(TP {h['tp']} FP {h['fp']} TN {h['tn']} FN {h['fn']})")
+        print(
+            f"{name:8s} precision {h['precision']:.2f} recall {h['recall']:.2f} action success "
+            f"{h['action_success']:.2f} obstacles {h['obstacles_detected']}/{h['obstacles']} "
+            f"(TP {h['tp']} FP {h['fp']} TN {h['tn']} FN {h['fn']})"
+        )
     print(f"tables in {Path(args.out) / 'eval'}, figures in {Path(args.out) / 'figures'}")
     return 0

@@ -37,8 +37,9 @@ __all__ = [
 ]
 
 
-def plot_ttc_timeline(frames: pd.DataFrame, ax=None, alarm_ttc_s: float = 1.0, ylim_s: float = 5.0,
-                      title: str = ""):
+def plot_ttc_timeline(
+    frames: pd.DataFrame, ax=None, alarm_ttc_s: float = 1.0, ylim_s: float = 5.0, title: str = ""
+):
     """Predicted vs ground-truth min TTC over time.
 
     Args:
@@ -72,8 +73,9 @@ def plot_ttc_timeline(frames: pd.DataFrame, ax=None, alarm_ttc_s: float = 1.0, y
     return ax
 
 
-def plot_keypoint_status(image_rgb: np.ndarray, keypoints: pd.DataFrame, ax=None, title: str = "",
-                         size: float = 14):
+def plot_keypoint_status(
+    image_rgb: np.ndarray, keypoints: pd.DataFrame, ax=None, title: str = "", size: float = 14
+):
     """A frame with its keypoints coloured by status (the paper's figures).
 
     Args:
@@ -89,8 +91,15 @@ def plot_keypoint_status(image_rgb: np.ndarray, keypoints: pd.DataFrame, ax=None
     for s in sorted(set(st.tolist())):
         m = st == s
         name = Status(s).name
-        ax.scatter(keypoints["u"].to_numpy()[m], keypoints["v"].to_numpy()[m], s=size,
-                   c=STATUS_COLOURS[Status(s)], edgecolors="k", linewidths=0.3, label=f"{name} ({m.sum()})")
+        ax.scatter(
+            keypoints["u"].to_numpy()[m],
+            keypoints["v"].to_numpy()[m],
+            s=size,
+            c=STATUS_COLOURS[Status(s)],
+            edgecolors="k",
+            linewidths=0.3,
+            label=f"{name} ({m.sum()})",
+        )
     ax.set_axis_off()
     ax.legend(loc="lower left", fontsize=6, ncol=3, framealpha=0.8)
     if title:
@@ -118,9 +127,16 @@ def plot_failure_split(failures: pd.DataFrame, ax=None, title: str = "Missed pos
     f = failures.drop(index="Total", errors="ignore")
     x = np.arange(len(f))
     ax.bar(x, f["no_estimate"], color="#9e9e9e", label="no estimate (no track reached TTC)")
-    ax.bar(x, f["not_approaching"], bottom=f["no_estimate"], color="#1a237e", label="estimate: not approaching")
-    ax.bar(x, f["ttc_too_high"], bottom=f["no_estimate"] + f["not_approaching"], color="#ffb300",
-           label="estimate: TTC ≥ threshold")
+    ax.bar(
+        x, f["not_approaching"], bottom=f["no_estimate"], color="#1a237e", label="estimate: not approaching"
+    )
+    ax.bar(
+        x,
+        f["ttc_too_high"],
+        bottom=f["no_estimate"] + f["not_approaching"],
+        color="#ffb300",
+        label="estimate: TTC ≥ threshold",
+    )
     ax.set_xticks(x, [str(i) for i in f.index], rotation=30, ha="right", fontsize=7)
     ax.set_ylabel("frames")
     ax.set_title(title)
@@ -191,8 +207,11 @@ def main(run_dirs, eval_dir: str | Path | None, fig_dir: str | Path, prefix: str
 
             ttc = frames["min_ttc_s"].to_numpy(float)
             fin = np.isfinite(ttc)
-            i = int(frames["frame"].to_numpy()[np.argmin(np.where(fin, ttc, np.inf))]) if fin.any() \
+            i = (
+                int(frames["frame"].to_numpy()[np.argmin(np.where(fin, ttc, np.inf))])
+                if fin.any()
                 else int(len(frames) // 2)
+            )
             seq = open_sequence(meta["sequence"])
             kp = load_keypoints(run, i)
             fig, ax = plt.subplots(figsize=(8, 5))
@@ -208,7 +227,12 @@ def main(run_dirs, eval_dir: str | Path | None, fig_dir: str | Path, prefix: str
 
 def add_cli_report_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dir", help="a run folder (frames.csv) or an evaluation folder (frames_matched.csv)")
-    parser.add_argument("--runs", nargs="*", default=None, help="run folders of an evaluation folder")
+    parser.add_argument(
+        "--runs",
+        nargs="*",
+        default=None,
+        help="run folders of an evaluation folder (default: those it was computed from)",
+    )
     parser.add_argument("--out", default=None, help="figure folder (default DIR/figures)")
 
 
@@ -218,10 +242,19 @@ def cli_report(args: argparse.Namespace) -> int:
     if (d / "frames.csv").is_file() and (d / "run.json").is_file():
         files = main([d], None, out)
     elif (d / "frames_matched.csv").is_file():
-        files = main(args.runs or [], d, out)
+        runs = args.runs
+        if not runs:  # the evaluation remembers its run folders
+            runs = [
+                r
+                for r in pd.read_csv(d / "frames_matched.csv", usecols=["run"])["run"].unique()
+                if Path(r).is_dir()
+            ]
+        files = main(runs, d, out)
     else:
-        raise FileNotFoundError(f"{d} is neither a run folder (frames.csv + run.json) nor an evaluation folder "
-                                "(frames_matched.csv)")
+        raise FileNotFoundError(
+            f"{d} is neither a run folder (frames.csv + run.json) nor an evaluation folder "
+            "(frames_matched.csv)"
+        )
     for f in files:
         print(f)
     return 0

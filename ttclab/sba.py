@@ -10,9 +10,10 @@ With Y the 3N×r stack of blocks Y_k = (s_k R_k)ᵀ (r = 3 at the solution), t a
 are eliminated in closed form (Schur complement), leaving tr(Yᵀ Q Y) with Q (3N×3N) ⪰ 0. The SDP
 relaxation min tr(QX) s.t. X ⪰ 0, X_11 = I₃, X_kk = c_k I₃ is solved in low rank (Burer–Monteiro):
 Y_1 has orthonormal rows, Y_k = s_k U_k (U_k orthonormal rows). On that manifold we run a Riemannian
-trust-region method with the exact Riemannian Hessian in an orthonormal tangent basis (the manifold
-has only (3r−5)N − 1 dimensions for a window, so the trust-region subproblem is solved exactly by an
-eigen-decomposition — the second-order method of the issue, without truncated CG). The constraints
+trust-region method with the exact Riemannian Hessian in an orthonormal basis of the horizontal
+tangent space (quotient by the symmetry Y → YO, O ∈ O(r); at r = 3 this is the gauge Y_1 fixed, 4(N − 1)
+dimensions), so the trust-region subproblem is small and solved exactly by an eigen-decomposition
+(Moré–Sorensen) — the second-order method of the issue, without truncated CG. The constraints
 are quadratic, so the Riemannian Hessian is the projected Hessian of the Lagrangian
 2 (Z ⊗ I_r) with Z = Q − blkdiag(Λ_k) — the same Z as the optimality certificate (Boumal, "An
 introduction to optimization on smooth manifolds", 2023, §7.7). Global optimality: Z ⪰ 0 (λ_min(Z) ≥
@@ -20,6 +21,11 @@ introduction to optimization on smooth manifolds", 2023, §7.7). Global optimali
 (r → r + 1) and the solver escapes along the negative eigenvector of Z (the Riemannian staircase,
 Boumal 2015). Recovery: top-3 eigenvectors of X = YYᵀ, global sign fixed by the determinants,
 s_k = ‖B_k‖_F/√3, R_k = projection of B_k/s_k to SO(3), then t, p from the eliminated linear system.
+When the staircase ends above rank 3 the rounded solution is refined at rank 3 and is reported as
+certified only if it reaches the SDP bound (a tight relaxation); otherwise ``Certificate.suboptimality``
+bounds how far from the global optimum it can be (this happens at extreme noise, e.g. 50 % depth noise
+on 8 tracks, never on the windows of the pipeline in our tests). Initialisation: per-frame Umeyama
+alignment to frame 1 on the shared tracks; the robust rounds are warm-started.
 
 Scale prior: λ Σ_{k≥2} (s_k² − 1)² is quartic in Y but, with s_k² = tr(X_kk)/3, a convex quadratic of
 X: the relaxation stays a convex program and is handled exactly. Its gradient adds
@@ -72,7 +78,7 @@ class SBAConfig:
         scale_prior_lambda: λ of the scale prior λ Σ_{k≥2}(s_k² − 1)² (0 = off; use > 0 for metric depth).
         weights: observation weights, "inverse_depth_sq" | "inverse_depth" | "uniform" (module docstring).
         max_rank: highest Burer–Monteiro rank of the staircase (starts at 3).
-        certificate_tol: certified when λ_min(Z) ≥ −tol · λ_max(Q) (relative, scale-free).
+        certificate_tol: the SDP solution is certified when λ_min(Z) ≥ −tol · λ_max(Q) (relative).
         gap_tol: and the relative duality gap ≤ this.
         max_iterations: trust-region iterations per rank.
         grad_tol: stop when ‖Riemannian gradient‖ ≤ grad_tol · λ_max(Q).
@@ -298,7 +304,8 @@ def window_cost(
     conf = conf or SBAConfig()
     points_cam, mask = _check_inputs(points_cam, mask)
     w = observation_weights(points_cam, mask, conf.weights) if weights is None else np.where(mask, weights, 0)
-    x = s[None, :, None] * np.einsum("nab,mnb->mna", R, np.where(mask[..., None], points_cam, 0.0)) + t[None]
+    qT = np.where(mask[..., None], points_cam, 0.0).transpose(1, 0, 2)
+    x = (s[:, None, None] * np.matmul(qT, R.transpose(0, 2, 1)) + t[:, None, :]).transpose(1, 0, 2)
     e = x - landmarks[:, None, :]
     cost = float(np.sum(w * np.sum(e * e, axis=-1)))
     return cost + conf.scale_prior_lambda * float(np.sum((s[1:] ** 2 - 1.0) ** 2))
@@ -773,7 +780,7 @@ def solve_window_local(
     init: str | SBAResult | tuple[np.ndarray, np.ndarray] = "identity",
     seed: int = 0,
     weights: np.ndarray | None = None,
-    max_nfev: int | None = None,
+    max_nfev: int | None = 1000,
 ) -> SBAResult:
     """Local baseline on the same cost: ``scipy.optimize.least_squares`` (TRF, sparse Jacobian).
 
@@ -784,7 +791,7 @@ def solve_window_local(
         init: "identity" (all frames at s = 1, R = I), "random" (random rotations and scales from
             ``seed``), "umeyama" (pairwise alignment to frame 0), an ``SBAResult``, or (s, R).
         seed: random seed for ``init="random"``.
-        max_nfev: optional evaluation limit.
+        max_nfev: evaluation limit (None = scipy's default of 100 × parameters).
 
     Returns:
         ``SBAResult`` with ``method="local"`` and ``certificate=None``.

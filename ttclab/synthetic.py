@@ -58,6 +58,7 @@ from ttclab._raycast import (
     CameraModel,
     Lighting,
     Primitive,
+    build_shadow_map,
     make_camera,
     render,
 )
@@ -108,6 +109,8 @@ class SyntheticConfig:
         yaw_sway_deg: yaw sway amplitude at nominal speed (deg).
         sun_elevation_deg, sun_azimuth_deg: sun direction (azimuth from +x towards +y).
         ambient: ambient fraction of the Lambert shading.
+        clouds: cloud cover of the sky in [0, 1] (clouds lie "at infinity": no depth, no parallax).
+        shadows: objects cast hard sun shadows on the ground (moving with pedestrians).
         lidar_range_m: depth_gt returns beyond this range (m) are ``inf``.
         distortion: use the rig's radtan distortion (False: all cameras are ideal pinholes).
         ground_height_m: truth filter: surface points lower than this are traversable ground.
@@ -141,6 +144,8 @@ class SyntheticConfig:
     sun_elevation_deg: float = 40.0
     sun_azimuth_deg: float = 35.0
     ambient: float = 0.35
+    clouds: float = 0.4
+    shadows: bool = True
     lidar_range_m: float = 100.0
     distortion: bool = True
     ground_height_m: float = 0.15
@@ -148,6 +153,27 @@ class SyntheticConfig:
     cpa_max_m: float = GeometryConfig.cpa_max_m
     progress: bool = True
     workers: int = 0
+
+    def __post_init__(self) -> None:
+        checks = [
+            (self.fps > 0 and self.depth_hz > 0, "fps and depth_hz must be positive"),
+            (self.duration_s * self.fps >= 1.5, "duration_s must cover at least 2 RGB frames"),
+            (self.resolution_scale > 0, "resolution_scale must be positive"),
+            (self.speed_mps >= 0, "speed_mps must be >= 0"),
+            (self.noise >= 0 and self.blur >= 0, "noise and blur must be >= 0"),
+            (self.blur_samples >= 1, "blur_samples must be >= 1"),
+            (0.0 <= self.dark_trunk_fraction <= 1.0, "dark_trunk_fraction must lie in [0, 1]"),
+            (self.tree_density_per_m2 >= 0, "tree_density_per_m2 must be >= 0"),
+            (self.camera_height_m > self.ground_height_m, "camera_height_m must exceed ground_height_m"),
+            (0 < self.sun_elevation_deg <= 90, "sun_elevation_deg must lie in (0, 90]"),
+            (0.0 <= self.ambient <= 1.0, "ambient must lie in [0, 1]"),
+            (0.0 <= self.clouds <= 1.0, "clouds must lie in [0, 1]"),
+            (self.workers >= 0, "workers must be >= 0"),
+            (self.t0_us >= 0, "t0_us must be >= 0"),
+        ]
+        bad = [msg for ok, msg in checks if not ok]
+        if bad:
+            raise ValueError(f"invalid SyntheticConfig (preset {self.preset!r}): " + "; ".join(bad))
 
     @property
     def seq_name(self) -> str:
@@ -650,19 +676,20 @@ def main(conf: SyntheticConfig, out_dir: Path | str) -> Path:
     Returns:
         The scene folder (``out_dir``).
     """
+    cams = {n: _camera(n, conf) for n in ("rgb", "left", "right", "prophesee_left")}  # validates the size
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if conf.fps <= 0 or conf.depth_hz <= 0 or conf.duration_s <= 0:
-        raise ValueError(f"fps, depth_hz and duration_s must be positive (got {conf.fps}, {conf.depth_hz}, "
-                         f"{conf.duration_s})")
     name = conf.seq_name
     sc = build_scenario(conf)
     tr = sc.traj
     O = len(sc.prims)
     sun_el, sun_az = np.deg2rad(conf.sun_elevation_deg), np.deg2rad(conf.sun_azimuth_deg)
-    light = Lighting(np.array([np.cos(sun_el) * np.cos(sun_az), np.cos(sun_el) * np.sin(sun_az),
-                               np.sin(sun_el)]), conf.ambient)
     world_seed = int(np.random.default_rng([conf.seed, 11]).integers(1 << 30))
+    light = Lighting(np.array([np.cos(sun_el) * np.cos(sun_az), np.cos(sun_el) * np.sin(sun_az),
+                               np.sin(sun_el)]), conf.ambient, conf.clouds, world_seed + 1,
+                     conf.shadows)
+    if conf.shadows:
+        light.shadow_map = build_shadow_map(sc.prims, light.sun_w)
 
     N = int(round(conf.duration_s * conf.fps))
     ts_us = conf.t0_us + np.rint(np.arange(N) * 1e6 / conf.fps).astype(np.int64)
@@ -674,7 +701,6 @@ def main(conf: SyntheticConfig, out_dir: Path | str) -> Path:
     pose_ts_us = first + np.arange(K_n, dtype=np.int64) * period_us
     pose_t_s = (pose_ts_us - conf.t0_us) / 1e6
 
-    cams = {n: _camera(n, conf) for n in ("rgb", "left", "right", "prophesee_left")}
     W, H = cams["rgb"][1]
     We, He = cams["prophesee_left"][1]
 

@@ -229,8 +229,8 @@ class TrackManager:
 
     @property
     def n_tracks(self) -> int:
-        """Tracks still open (seen within the last ``max_lag`` frames)."""
-        return len(self._ids)
+        """Tracks still open: a match from the next frame (lag ≤ ``max_lag``) can still continue them."""
+        return int(np.sum(self._last_seen >= self._n - self.conf.max_lag))
 
     # ------------------------------------------------------------------ update
     def update(
@@ -310,9 +310,11 @@ class TrackManager:
             first.sort()
             assigned[cur[first]] = tid[first]
 
-        # --- 2. close tracks that no match can reach any more; clear this frame's ring column
+        # --- 2. close tracks that no match can reach any more (lazily: compaction copies every array, so
+        # it runs once dead tracks are a large share; dead ones can neither match nor be eligible)
         keep = self._last_seen >= n - conf.max_lag
-        if not keep.all():
+        n_dead = len(keep) - int(keep.sum())
+        if n_dead and n_dead >= max(256, len(keep) // 2):
             self._compact(keep)
         self._obs[:, col] = False
         self._valid[:, col] = False

@@ -214,7 +214,7 @@ def ttc_for_window(
         ba_outlier = np.zeros(M, bool)
         r = window.points_cam
     usable = status != Status.BA_OUTLIER
-    r = np.where(usable[:, None, None], r, np.nan)
+    mask = mask & usable[:, None]  # skipped tracks get no samples
     if exclude is not None:
         exclude = np.asarray(exclude, dtype=bool).reshape(-1)
         if exclude.shape != (M,):
@@ -222,12 +222,12 @@ def ttc_for_window(
         status[exclude & usable] = Status.GROUND
         usable &= ~exclude
     t_s = window.t_s
-    v = least_squares_velocity(t_s, np.where(mask[..., None], r, 0.0), mask)
+    v = least_squares_velocity(t_s, r, mask)  # masked samples are ignored (NaN or not)
     few = mask.sum(axis=1) < conf.min_samples
     v[few] = np.nan
     r_now = np.where(mask[:, -1:], r[:, -1], np.nan)
     # the track's current sample is always valid for an eligible track; a fit value otherwise
-    missing_now = ~mask[:, -1]
+    missing_now = ~mask[:, -1] & (mask.sum(axis=1) >= conf.min_samples)
     if missing_now.any():
         t_mean = np.array([t_s[m].mean() if m.any() else np.nan for m in mask[missing_now]])
         r_mean = np.nanmean(np.where(mask[missing_now][..., None], r[missing_now], np.nan), axis=1)

@@ -54,6 +54,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from IPython.display import Image, display
+from scipy.spatial.transform import Rotation
 
 from ttclab import geometry as g
 from ttclab.paths import REPO_ROOT
@@ -163,9 +164,8 @@ not move at all.""",
         """rng = np.random.default_rng(seed)
 pts = np.stack([rng.uniform(-4, 4, 300), rng.uniform(-1, 1, 300), rng.uniform(1.5, 10, 300)], 1)
 times = np.arange(window) / fps
-poses = np.tile(np.eye(4), (window, 1, 1))
-yaw = yaw_rate_rad_s * times
-poses[:, 0, 0], poses[:, 0, 2], poses[:, 2, 0], poses[:, 2, 2] = np.cos(yaw), np.sin(yaw), -np.sin(yaw), np.cos(yaw)
+poses = np.tile(np.eye(4), (window, 1, 1))  # camera at the origin, yawing about its y axis
+poses[:, :3, :3] = Rotation.from_rotvec(np.outer(yaw_rate_rad_s * times, [0, 1, 0])).as_matrix()
 res = {}
 for comp in (False, True):
     rel_pos = g.relative_positions_from_poses(pts, poses, compensate_rotation=comp)
@@ -212,7 +212,8 @@ for k, sigma in enumerate(noise_levels):
     fo = [g.ttc_noise_first_order(3.0, speed_mps, sigma, int(w), fps) for w in windows]
     mc = []
     for w in windows:
-        s = g.simulate_depth_noise_ttc(3.0, speed_mps, sigma, window=int(w), fps=fps, n_samples=n_samples, seed=seed)
+        s = g.simulate_depth_noise_ttc(3.0, speed_mps, sigma, window=int(w), fps=fps, n_samples=n_samples,
+                                       seed=seed)
         q75, q25 = np.percentile(np.minimum(s, 100 * true_ttc), [75, 25])  # ∞ (receding) clipped
         mc.append((q75 - q25) / 1.349 / true_ttc)
     ax[0].plot(windows, fo, color=f"C{k}", label=f"σ = {sigma:.1%}")

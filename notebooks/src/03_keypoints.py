@@ -50,7 +50,8 @@ max_keypoints = 512
 cell_px = 16
 torch_threads = 1  # 1 is far faster than 2 when other jobs share the 2 cores (7x measured)
 device = "cpu"
-min_track_len = 5""",
+min_track_len = 5
+match_lags = [1]  # [1, 2]: also match frame n-2, chain with ttclab.tracking.TrackManager (2x time)""",
         ["parameters"],
     ),
     (
@@ -77,8 +78,9 @@ if sequence_path:
 else:
     out = Path(cache_dir) if cache_dir else Path(tempfile.mkdtemp(prefix="ttclab_nb03_"))
     duration_s = (start_frame + n_frames + 2) / 25.0
-    conf = synthetic.preset_config(preset, seed=seed, duration_s=duration_s, resolution_scale=resolution_scale,
-                                   progress=False)
+    conf = synthetic.preset_config(
+        preset, seed=seed, duration_s=duration_s, resolution_scale=resolution_scale, progress=False
+    )
     seq = open_sequence(synthetic.main(conf, out / f"{preset}_s{seed}"))
 frames, object_ids = features.load_frames(seq, start_frame, n_frames, image_scale)
 print(seq, "| frames used:", len(frames), "| image", frames[0].shape[1], "x", frames[0].shape[0])""",
@@ -95,7 +97,7 @@ fconf = features.FeatureConfig(max_keypoints=max_keypoints, torch_threads=torch_
 stats = {}
 for name in names:
     stats[name] = features.sequence_statistics(features.make_frontend(name, fconf), frames, object_ids,
-                                               cell_px=cell_px)
+                                               cell_px=cell_px, lags=match_lags)
 table = pd.DataFrame([s.summary(min_track_len) for s in stats.values()]).set_index("frontend")
 table.round(3)""",
         [],
@@ -132,8 +134,12 @@ mostly covered by an object (synthetic truth).""",
     ),
     (
         "code",
-        """cov = table[["coverage", "coverage_dark", "coverage_objects"]].rename(
-    columns={"coverage": "whole image", "coverage_dark": "dark / low contrast", "coverage_objects": "obstacles"})
+        """labels = {
+    "coverage": "whole image",
+    "coverage_dark": "dark / low contrast",
+    "coverage_objects": "obstacles",
+}
+cov = table[list(labels)].rename(columns=labels)
 ax = cov.plot.bar(figsize=(7, 3.5), rot=0)
 ax.set_ylabel("share of cells with a match")
 ax.set_ylim(0, 1)

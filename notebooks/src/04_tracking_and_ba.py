@@ -86,8 +86,8 @@ if sequence_path:
     seq = open_sequence(sequence_path)
 else:
     out = Path(cache_dir) if cache_dir else Path(tempfile.mkdtemp(prefix="ttclab_04_"))
-    conf = synthetic.preset_config(preset, seed=seed, duration_s=duration_s, resolution_scale=resolution_scale,
-                                   progress=False)
+    conf = synthetic.preset_config(preset, seed=seed, duration_s=duration_s,
+                                   resolution_scale=resolution_scale, progress=False)
     seq = open_sequence(synthetic.main(conf, out))
 print(seq.name, seq.kind, len(seq), "frames", seq.image_size)
 
@@ -125,11 +125,12 @@ for r in trace:
     if s is not None and s.ok:
         poses = np.stack([seq.world_T_cam(k) for k in r["window_frames"]])
         err = compare_to_poses(s, poses)
-        row.update(inliers=int(s.inliers.sum()), outliers=len(s.outliers), certified=s.certified, rank=s.rank,
-                   lambda_min_rel=s.certificate.lambda_min_rel, gap_rel=s.certificate.duality_gap_rel,
-                   rot_true_deg=err["true_rot_deg"][-1], rot_est_deg=np.degrees(Rotation.from_matrix(s.R[-1]).magnitude()),
-                   rot_err_deg=err["rot_err_deg"].max(), trans_err_m=err["trans_err_m"].max(), scale_now=s.s[-1],
-                   scale_err=np.abs(s.s - 1).max())
+        row.update(inliers=int(s.inliers.sum()), outliers=len(s.outliers), certified=s.certified,
+                   rank=s.rank, lambda_min_rel=s.certificate.lambda_min_rel,
+                   gap_rel=s.certificate.duality_gap_rel, rot_true_deg=err["true_rot_deg"][-1],
+                   rot_est_deg=np.degrees(Rotation.from_matrix(s.R[-1]).magnitude()),
+                   rot_err_deg=err["rot_err_deg"].max(), trans_err_m=err["trans_err_m"].max(),
+                   scale_now=s.s[-1], scale_err=np.abs(s.s - 1).max())
     rows.append(row)
 table = pd.DataFrame(rows)
 pd.set_option("display.width", 200)
@@ -138,7 +139,8 @@ cols = ["frame", "keypoints", "in_window", "inliers", "outliers", "certified", "
 print(table[[c for c in cols if c in table]].to_string(max_rows=80, float_format=lambda v: f"{v:.3g}"))
 solved = table.dropna(subset=["certified"]) if "certified" in table else table.iloc[:0]
 print(f"\\nwindows solved: {len(solved)} of {len(table)}; certified: {int(solved['certified'].sum())}; "
-      f"max rotation error {solved['rot_err_deg'].max():.3f} deg, max |s - 1| {solved['scale_err'].max():.4f}")""",
+      f"max rotation error {solved['rot_err_deg'].max():.3f} deg, "
+      f"max |s - 1| {solved['scale_err'].max():.4f}")""",
         [],
     ),
     (
@@ -190,8 +192,8 @@ for st in Status:
         ax.scatter(rec["uv"][sel, 0], rec["uv"][sel, 1], s=16, c=STATUS_COLOURS[st], edgecolors="k",
                    linewidths=0.3)
         present.append(st)
-handles = [Line2D([], [], marker="o", ls="", markerfacecolor=STATUS_COLOURS[s], markeredgecolor="k", label=s.name)
-           for s in present]
+handles = [Line2D([], [], marker="o", ls="", markerfacecolor=STATUS_COLOURS[s], markeredgecolor="k",
+                  label=s.name) for s in present]
 ax.legend(handles=handles, fontsize=7, loc="lower left", ncol=3, framealpha=0.8)
 d = rec["decision"]
 ax.set_title(f"frame {rec['i']}: min TTC {d.min_ttc_s:.2f} s, primitive {np.round(d.primitive, 2)}")
@@ -234,7 +236,8 @@ if tid >= 0:
     save(fig, "04_track_trajectory.png")
     err_raw = np.nanmax(np.linalg.norm(tr["raw"] - tr["truth"], axis=1))
     err_ref = np.nanmax(np.linalg.norm(tr["refined"] - tr["truth"], axis=1))
-    print(f"max deviation from the true relative trajectory: raw {err_raw:.3f} m, BA-refined {err_ref:.3f} m")""",
+    print(f"max deviation from the true relative trajectory: raw {err_raw:.3f} m, "
+          f"BA-refined {err_ref:.3f} m")""",
         [],
     ),
 ]

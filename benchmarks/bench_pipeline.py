@@ -1,0 +1,88 @@
+"""Per-stage time and frames per second of the whole pipeline (ttclab.pipeline) on a synthetic scene.
+
+    python benchmarks/bench_pipeline.py [--scale 0.25] [--frames 120] [--frontends orb xfeat-lighterglue]
+
+Depth is the `simulated-monocular` back-end read from the depth cache (a first, untimed pass fills it), so
+the numbers are the cost of front-end + tracking + ground rule + SBA + TTC with "cached depth". Keypoints are
+not cached (the front-end is timed). Prints the median ms of every stage over the frames, the total and fps,
+and the machine (platform, CPU count, torch threads). GPU timings are printed only where CUDA is present.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import tempfile
+from pathlib import Path
+
+import pandas as pd
+
+from ttclab import pipeline
+
+
+def run(scene: Path, frontend: str, frames: int, cache: Path, out: Path) -> pd.Series:
+    conf = pipeline.PipelineConfig.preset(
+        "default",
+        frontend=frontend,
+        progress=False,
+        cache_dir=str(cache),
+        cache_features=False,
+        write_keypoints=False,
+    )
+    pipeline.main(conf, scene, out / f"warm_{frontend}", frames=frames, overwrite=True)  # fills depth cache
+    shutil.rmtree(out / f"timed_{frontend}", ignore_errors=True)
+    run_dir = pipeline.main(conf, scene, out / f"timed_{frontend}", frames=frames)
+    df = pd.read_csv(run_dir / "frames.csv").iloc[conf.tracking.window :]  # steady state
+    med = df.filter(like="ms_").median()
+    med["fps"] = 1e3 / med["ms_total"]
+    return med
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scale", type=float, default=0.25, help="synthetic resolution scale (0.25 = 320x200)")
+    ap.add_argument("--frames", type=int, default=120)
+    ap.add_argument("--frontends", nargs="+", default=["orb", "xfeat-lighterglue"])
+    ap.add_argument("--work", default=None, help="work folder (default: a temp folder)")
+    args = ap.parse_args()
+    work = Path(args.work or tempfile.mkdtemp(prefix="ttclab_bench_pipeline_"))
+    (scene,) = pipeline.synthesize_scenes(
+        [("forest", 0)],
+        work / "scenes",
+        resolution_scale=args.scale,
+        duration_s=max(6.0, args.frames / 25 + 0.5),
+    )
+    rows = {}
+    for fe in args.frontends:
+        try:
+            rows[fe] = run(scene, fe, args.frames, work / "cache", work / "runs")
+        except Exception as e:  # a front-end that cannot load here (missing weights) is reported, not fatal
+            print(f"{fe}: not measured ({type(e).__name__}: {e})")
+    import torch
+
+    print(
+        f"machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+        f"os.cpu_count()={os.cpu_count()}, torch threads={torch.get_num_threads()}"
+    )
+    print(
+        f"scene: synthetic forest, scale {args.scale}, {args.frames} frames; depth: simulated-monocular "
+        "from the cache; medians over frames after the first window"
+    )
+    if rows:
+        table = pd.DataFrame(rows).T
+        print(table.round(2).to_string())
+        for fe, r in rows.items():
+            verdict = "meets" if r["fps"] >= 5 else "below"
+            print(f"{fe}: {r['fps']:.1f} fps ({verdict} the 5 fps target on this machine)")
+    print(
+        "GPU:",
+        "CUDA present, rerun with FeatureConfig.device='cuda'"
+        if torch.cuda.is_available()
+        else "not measured (no GPU)",
+    )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,211 @@
+"""Generator of ``notebooks/05_ttc_evaluation.ipynb`` (the paper's evaluation on synthetic scenes and TUM).
+
+Run ``/work/venv/bin/python notebooks/src/05_ttc_evaluation.py`` from the repository root; it rewrites the
+notebook (without outputs). Execute with
+``papermill notebooks/05_ttc_evaluation.ipynb /tmp/05.out.ipynb -k python3`` (``-p full True`` for the
+full study; ``-p m3ed_paths '["/data/spot_forest_hard"]'`` adds real M3ED sequences).
+Cells are written jupytext-style: ``# %% [markdown]`` / ``# %%`` markers, the first code cell is tagged
+``parameters``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import nbformat
+
+SOURCE = r'''
+# %% [markdown]
+# # 05 — TTC evaluation: the paper's Tables I–III, timelines, keypoints, failure analysis
+#
+# The whole pipeline (`ttclab.pipeline`: front-end → depth → tracks → scaled BA → TTC → decision) runs on
+# synthetic scenes in the M3ED layout — one **tuning** scene (not evaluated, as the paper tunes on
+# `spot_forest_easy_1` only) and **evaluation** scenes of several presets and seeds — in the two named
+# configurations, `default` (ttclab) and `paper` (the paper as described). `ttclab.evaluate` scores them
+# against the ground-truth labels (`ttclab.groundtruth`: depth-gt + poses, static world, ground rule) with
+# the paper's three tables, the per-obstacle count and the failure split the paper discusses (missed
+# frames without any estimate vs with a wrong one). The real TUM fr1/xyz clip gives a per-keypoint check
+# of the TTC against Kinect depth + mocap. Everything computed here comes from `ttclab` functions.
+
+# %% tags=["parameters"]
+full = False  # True: every preset with seeds 1 and 2 at full length (minutes per scene on 2 cores)
+work_dir = None  # scenes, caches and runs; None = <tmp>/ttclab_nb05
+depth = "simulated-monocular"  # the depth back-end of both configurations (sensor = oracle)
+frontend = "orb"
+tum_path = None  # None = the shipped TUM clip; "" = skip
+m3ed_paths = []  # optional real M3ED sequence prefixes (with _data/_depth_gt/_pose_gt.h5) to evaluate too
+jobs = 2
+
+# %%
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import pandas as pd
+from IPython.display import Markdown, display
+
+from ttclab import evaluate, pipeline, report
+from ttclab.data import open_sequence
+from ttclab.paths import REPO_ROOT, tum_clip_dir
+
+work = Path(work_dir) if work_dir else Path(tempfile.gettempdir()) / "ttclab_nb05"
+fig_dir = REPO_ROOT / "figures"
+fig_dir.mkdir(exist_ok=True)
+if full:
+    tuning_spec = [("forest", 0)]
+    eval_specs = [(p, s) for p in ("forest", "wall-approach", "crossing-pedestrian", "stand-still") for s in (1, 2)]
+else:  # short scenes for CI (< 3 min): a 2 m/s wall approach and a crossing pedestrian
+    tuning_spec = [("forest", 0, {"duration_s": 2.0})]  # tuning scene: not evaluated
+    eval_specs = [("wall-approach", 1, {"speed_mps": 2.0, "duration_s": 5.5}),
+                  ("crossing-pedestrian", 1, {"duration_s": 5.0})]
+scenes = pipeline.synthesize_scenes(tuning_spec + eval_specs, work / "scenes", jobs=jobs)
+tuning, evals = scenes[0], scenes[1:]
+print("tuning:", tuning.name, "| evaluation:", [s.name for s in evals])
+
+# %% [markdown]
+# ## Run both configurations and evaluate
+# Runs are resumable and cached (`work/cache`): rerunning the notebook only evaluates.
+
+# %%
+ec = evaluate.EvalConfig(label_cache_dir=str(work / "labels"))
+results, runs = {}, {}
+for name in ("default", "paper"):
+    conf = pipeline.PipelineConfig.preset(name, depth=depth, frontend=frontend, progress=False,
+                                          cache_dir=str(work / "cache"))
+    runs[name] = pipeline.run_many(conf, list(evals) + list(m3ed_paths), work / "runs" / name, jobs=jobs)
+    results[name] = evaluate.main(ec, runs[name], work / "eval" / name)
+summary = pd.DataFrame({n: r.headline() for n, r in results.items()}).T
+summary[["precision", "recall", "action_success", "tp", "fp", "tn", "fn", "obstacles", "obstacles_detected",
+         "fn_no_estimate", "fn_wrong_estimate"]]
+
+# %% [markdown]
+# ## Table I — frames that need evasive action (TTC < 1 s), per sequence and in total
+
+# %%
+for name, res in results.items():
+    display(Markdown(f"**{name}**\n\n" + evaluate.format_markdown(res.table1)))
+
+# %% [markdown]
+# ## Table II — confusion matrix (row percentages) and Table III — correct evasive actions
+
+# %%
+for name, res in results.items():
+    display(Markdown(f"**{name}**\n\n" + evaluate.format_markdown(res.table2, index_name="")
+                     + "\n" + evaluate.format_markdown(res.table3)))
+    print(f"{name}: obstacles detected {res.headline()['obstacles_detected']} of {res.headline()['obstacles']}")
+
+# %% [markdown]
+# ## Predicted vs ground-truth minimum TTC per frame
+# Black: ground truth (labels), blue dots: the pipeline's frame minimum, red crosses: predicted alarms,
+# shaded: ground-truth positive frames; values above 5 s (and ∞) are drawn at the top.
+
+# %%
+fig, axes = plt.subplots(len(evals), 2, figsize=(15, 3.0 * len(evals)), squeeze=False)
+for col, name in enumerate(("default", "paper")):
+    fr = results[name].frames
+    for row, run in enumerate(runs[name][: len(evals)]):
+        sub = fr[fr["run"] == str(Path(run).resolve())]
+        report.plot_ttc_timeline(sub, axes[row, col], title=f"{Path(run).name} [{name}]")
+fig.tight_layout()
+fig.savefig(fig_dir / "05_ttc_timelines.png", dpi=110)
+
+# %% [markdown]
+# ## Keypoints coloured by status (the paper's figure)
+# On the frame of the default run's first true positive (else its lowest predicted TTC): every keypoint with
+# its `ttclab.tracking.Status` colour (`STATUS_COLOURS`).
+
+# %%
+run0 = Path(runs["default"][0])
+fr0 = results["default"].frames
+fr0 = fr0[fr0["run"] == str(run0.resolve())].reset_index(drop=True)
+frames0 = pd.read_csv(run0 / "frames.csv")
+tp = frames0.index[(fr0["gt_positive"] & fr0["pred_positive"]).to_numpy()]
+i = int(tp[0]) if len(tp) else int(frames0["min_ttc_s"].fillna(float("inf")).idxmin())
+seq0 = open_sequence(evals[0])
+fig, ax = plt.subplots(figsize=(9, 5.6))
+report.plot_keypoint_status(seq0.rgb(i), pipeline.load_keypoints(run0, i), ax,
+                            title=f"{seq0.name} frame {i}: predicted min TTC {frames0['min_ttc_s'][i]:.2f} s, "
+                                  f"ground truth {fr0['gt_ttc_s'][i]:.2f} s")
+fig.tight_layout()
+fig.savefig(fig_dir / "05_keypoint_status.png", dpi=110)
+
+# %% [markdown]
+# ## Failure analysis, as the paper splits it
+# Missed positive frames (FN) **without any estimate** (no track qualified for the BA / TTC: tracks too
+# short, re-initialised by the 2 m jump rule, or too few for the SBA) vs **with a wrong estimate** (tracks
+# were there, but nothing approached within the CPA limit or the minimum TTC was ≥ 1 s). False positives
+# are counted beside them.
+
+# %%
+for name, res in results.items():
+    display(Markdown(f"**{name}**\n\n" + evaluate.format_markdown(res.failures, index_name="Sequence")))
+fig, axes = plt.subplots(1, 2, figsize=(13, 3.4))
+for ax, (name, res) in zip(axes, results.items()):
+    report.plot_failure_split(res.failures, ax, title=f"missed positives [{name}]")
+fig.tight_layout()
+fig.savefig(fig_dir / "05_failure_split.png", dpi=110)
+
+# %% [markdown]
+# ## Real data: per-keypoint TTC on TUM fr1/xyz vs Kinect depth + mocap
+# The handheld camera moves towards a desk; with the dataset's own (Kinect) depth the check isolates the
+# geometry (tracks, SBA, TTC). Ground truth per keypoint: its Kinect depth and the mocap ego-velocity
+# (`evaluate.keypoint_ttc_errors`). Target: median relative error ≤ 15 %.
+
+# %%
+tum = tum_clip_dir() if tum_path is None else (Path(tum_path) if tum_path else None)
+if tum is not None:
+    for lifting in ("per-observation", "static-landmark"):
+        conf = pipeline.PipelineConfig.preset("default", depth="sensor", progress=False,
+                                              cache_dir=str(work / "cache"))
+        conf = conf.replace(**{"ground.enabled": False, "decision.lifting": lifting})
+        run = pipeline.main(conf, tum, work / "runs" / f"tum_{lifting}", overwrite=True)
+        err = evaluate.keypoint_ttc_errors(run)
+        print(f"TUM, {lifting}: {len(err)} keypoint TTCs, median relative error "
+              f"{100 * err['rel_error'].median():.1f} %, median TTC {err['ttc_s'].median():.2f} s "
+              f"(ground truth {err['ttc_gt_s'].median():.2f} s)")
+    fig, ax = plt.subplots(figsize=(5, 4))
+    ax.scatter(err["ttc_gt_s"], err["ttc_s"], s=3, alpha=0.3)
+    ax.plot([0, 6], [0, 6], "k--", lw=1)
+    ax.set_xlim(0, 6)
+    ax.set_ylim(0, 6)
+    ax.set_xlabel("ground-truth TTC (s)")
+    ax.set_ylabel("predicted TTC (s)")
+    ax.set_title("TUM fr1/xyz, per keypoint (static-landmark)")
+    fig.tight_layout()
+    fig.savefig(fig_dir / "05_tum_keypoint_ttc.png", dpi=110)
+'''
+
+
+def cells(source: str) -> list[tuple[str, str, list[str]]]:
+    """Split jupytext-style source into (kind, text, tags) cells."""
+    out = []
+    for block in source.strip().split("# %%")[1:]:
+        header, _, body = block.partition("\n")
+        kind = "markdown" if "[markdown]" in header else "code"
+        tags = ["parameters"] if "parameters" in header else []
+        text = body.strip("\n")
+        if kind == "markdown":
+            text = "\n".join(line[2:] if line.startswith("# ") else line.lstrip("#") for line in text.splitlines())
+        out.append((kind, text, tags))
+    return out
+
+
+def build(path: Path | None = None) -> Path:
+    path = path or Path(__file__).resolve().parents[1] / "05_ttc_evaluation.ipynb"
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    for kind, text, tags in cells(SOURCE):
+        cell = nbformat.v4.new_markdown_cell(text) if kind == "markdown" else nbformat.v4.new_code_cell(text)
+        if tags:
+            cell.metadata["tags"] = tags
+        nb.cells.append(cell)
+    nbformat.validate(nb)
+    nbformat.write(nb, str(path))
+    return path
+
+
+if __name__ == "__main__":
+    print(build())

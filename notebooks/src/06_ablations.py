@@ -1,0 +1,147 @@
+"""Generator of ``notebooks/06_ablations.ipynb`` (parameter sweeps of the pipeline).
+
+Run ``/work/venv/bin/python notebooks/src/06_ablations.py`` from the repository root; it rewrites the
+notebook (without outputs). Execute with ``papermill notebooks/06_ablations.ipynb /tmp/06.out.ipynb -k
+python3`` (``-p full True`` for the full study). Every swept range is a papermill parameter; an empty list
+skips that sweep. The sweep machinery is ``ttclab.pipeline.sweep``; plots are ``ttclab.report.plot_sweep``.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import nbformat
+
+SOURCE = r'''
+# %% [markdown]
+# # 06 — Ablations: what each choice of the pipeline is worth
+#
+# One parameter at a time, starting from the `default` configuration (`ttclab.pipeline.sweep`: one
+# pipeline run per value on the evaluation scenes, scored with `ttclab.evaluate`): window length (asked
+# first: the paper's main recall lever), CPA threshold, depth cap, jump threshold, depth back-end and
+# simulated-monocular noise level, keypoint front-end, per-observation vs static-landmark lifting (and the
+# hybrid of both), SBA on/off. Precision, recall and action success per value, as plots and one table.
+# The default settings are small so the notebook runs in CI (< 3 min); `full=True` runs the real study.
+
+# %% tags=["parameters"]
+full = False
+work_dir = None  # None = <tmp>/ttclab_nb06
+depth = "simulated-monocular"  # depth back-end of the base configuration
+windows = [3, 5, 8]  # full: 3..10
+cpa_values = []  # e.g. [1.0, 2.0, 3.0, 4.0]
+depth_caps = []  # e.g. [5.0, 10.0, 20.0]
+jump_values = []  # e.g. [0.5, 1.0, 2.0, 4.0]
+depth_backends = []  # e.g. ["sensor", "simulated-monocular", "stereo-sgbm"]
+noise_levels = []  # simulated-monocular level, e.g. [0.0, 0.5, 1.0, 2.0]
+frontends = []  # e.g. ["orb", "sift", "xfeat-lighterglue"]
+liftings = ["per-observation", "static-landmark"]
+hybrid = [False, True]
+sba_on_off = [True, False]
+frames = 110  # frames per scene (None = all)
+jobs = 2
+
+# %%
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import pandas as pd
+
+from ttclab import evaluate, pipeline, report
+from ttclab.paths import REPO_ROOT
+
+work = Path(work_dir) if work_dir else Path(tempfile.gettempdir()) / "ttclab_nb06"
+fig_dir = REPO_ROOT / "figures"
+fig_dir.mkdir(exist_ok=True)
+if full:
+    windows = windows if len(windows) > 3 else list(range(3, 11))
+    cpa_values = cpa_values or [1.0, 2.0, 3.0, 4.0]
+    depth_caps = depth_caps or [5.0, 10.0, 20.0, 40.0]
+    jump_values = jump_values or [0.5, 1.0, 2.0, 4.0]
+    depth_backends = depth_backends or ["sensor", "simulated-monocular", "stereo-sgbm"]
+    noise_levels = noise_levels or [0.0, 0.25, 0.5, 1.0, 2.0]
+    frontends = frontends or ["orb", "sift", "xfeat-lighterglue"]
+    frames = None
+    specs = [(p, s) for p in ("forest", "wall-approach", "crossing-pedestrian", "stand-still") for s in (1, 2)]
+else:
+    specs = [("wall-approach", 1, {"speed_mps": 2.0, "duration_s": 5.5})]
+scenes = pipeline.synthesize_scenes(specs, work / "scenes", jobs=jobs)
+base = pipeline.PipelineConfig.preset("default", depth=depth, progress=False, cache_dir=str(work / "cache"))
+ec = evaluate.EvalConfig(label_cache_dir=str(work / "labels"))
+print("scenes:", [s.name for s in scenes])
+
+# %%
+# every sweep: (dotted parameter, values); a window w keeps the default's "w-1 of w frames" rule
+sweeps = [
+    ("tracking.window+tracking.min_observations", [(w, max(2, w - 1)) for w in windows]),
+    ("decision.geometry.cpa_max_m", cpa_values),
+    ("tracking.depth_cap_m+decision.geometry.depth_cap_m", [(d, d) for d in depth_caps]),
+    ("tracking.jump_m", jump_values),
+    ("depth", depth_backends),
+    ("depth_conf.simulated.level", noise_levels),
+    ("frontend", frontends),
+    ("decision.lifting", liftings),
+    ("hybrid_lifting", hybrid),
+    ("decision.use_sba", sba_on_off),
+]
+tables = []
+for param, values in sweeps:
+    if not values:
+        continue
+    tables.append(pipeline.sweep(base, param, values, scenes, work / "sweeps", ec, jobs=jobs, frames=frames))
+results = pd.concat(tables, ignore_index=True)
+cols = ["param", "value", "precision", "recall", "action_success", "tp", "fp", "fn", "obstacles_detected",
+        "obstacles", "fn_no_estimate", "fn_wrong_estimate", "ms_per_frame"]
+results[cols]
+
+# %% [markdown]
+# ## Precision / recall / action success vs each parameter
+
+# %%
+params = list(results["param"].unique())
+ncol = 3
+nrow = (len(params) + ncol - 1) // ncol
+fig, axes = plt.subplots(nrow, ncol, figsize=(5 * ncol, 3.3 * nrow), squeeze=False)
+for ax, param in zip(axes.ravel(), params):
+    report.plot_sweep(results[results["param"] == param], ax, title=param.split("+")[0])
+for ax in axes.ravel()[len(params):]:
+    ax.set_axis_off()
+fig.tight_layout()
+fig.savefig(fig_dir / "06_ablations.png", dpi=110)
+
+# %% [markdown]
+# ## The table (also written as CSV / Markdown next to the runs)
+
+# %%
+results[cols].to_csv(work / "ablations.csv", index=False)
+print(evaluate.format_markdown(results[cols].set_index("param")))
+'''
+
+
+def _builder():
+    spec = importlib.util.spec_from_file_location("nb05", Path(__file__).with_name("05_ttc_evaluation.py"))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.cells
+
+
+def build(path: Path | None = None) -> Path:
+    path = path or Path(__file__).resolve().parents[1] / "06_ablations.ipynb"
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    for kind, text, tags in _builder()(SOURCE):
+        cell = nbformat.v4.new_markdown_cell(text) if kind == "markdown" else nbformat.v4.new_code_cell(text)
+        if tags:
+            cell.metadata["tags"] = tags
+        nb.cells.append(cell)
+    nbformat.validate(nb)
+    nbformat.write(nb, str(path))
+    return path
+
+
+if __name__ == "__main__":
+    print(build())
