@@ -603,3 +603,25 @@ def test_track_lengths_agree_with_track_manager(tum_frames):
     assert len(st2.track_lengths) < len(st.track_lengths)  # lag-2 matches join some tracks
     with pytest.raises(FeatureError, match="include 1"):
         sequence_statistics(fe, rgb, lags=(2,))
+
+
+def test_sequence_statistics_coverage_by_object_kind(tum_frames):
+    rgb = tum_frames[0][:2]
+    oid = np.full((480, 640), -1, np.int16)
+    oid[240:] = 0  # "ground"
+    oid[:240, :320] = 1  # object 1: a tree
+    oid[:240, 320:] = 2  # object 2: a pedestrian
+    fe = make_frontend("orb", FeatureConfig(max_keypoints=400))
+    st = sequence_statistics(fe, rgb, [oid, oid], cell_px=32, object_kinds=["tree", "pedestrian"])
+    kp = st.features[0].keypoints[st.matches[0].pairs[:, 0]]
+    left = np.zeros((480, 640), bool)
+    left[:240, :320] = True
+    assert st.coverage_by_kind["tree"][0] == pytest.approx(match_coverage(kp, (640, 480), 32, region=left))
+    assert st.coverage_by_kind["pedestrian"][0] == pytest.approx(
+        match_coverage(kp, (640, 480), 32, region=(oid == 2))
+    )
+    assert st.coverage_objects[0] == pytest.approx(match_coverage(kp, (640, 480), 32, region=oid >= 1))
+    row = st.summary()
+    assert row["coverage_tree"] == pytest.approx(st.coverage_by_kind["tree"][0])
+    with pytest.raises(FeatureError, match="object kinds"):
+        sequence_statistics(fe, rgb, [oid, oid], object_kinds=["tree"])

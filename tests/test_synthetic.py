@@ -338,10 +338,10 @@ def test_velocities_match_positions(make_scene):
 
 def test_textures_are_trackable(make_scene):
     """ORB finds many corners at 320x200, and their matches follow the true (world-fixed) surface motion."""
-    folder = make_scene("forest", duration_s=1.7, resolution_scale=0.25, progress=False, noise=1.0)
+    folder = make_scene("forest", duration_s=1.3, resolution_scale=0.25, progress=False, noise=1.0)
     fs = _files(folder)
     with h5py.File(fs["data"]) as f, h5py.File(fs["truth"]) as t:
-        i = 40
+        i = 30  # walking at ~0.75 m/s
         a, b = f["/ovc/rgb/data"][i], f["/ovc/rgb/data"][i + 1]
         K, dist, _, _ = _calib(f, "/ovc/rgb/calib")
         depth, ids = t["/rgb/depth_m"][i], t["/rgb/object_id"][i]
@@ -372,7 +372,7 @@ def test_textures_are_trackable(make_scene):
 
 def test_forest_has_alarm_episodes(make_scene):
     """The forest path approaches its obstacle tree to TTC < 1 s and stops before touching it."""
-    folder = make_scene("forest", duration_s=5.2, resolution_scale=0.1, progress=False)
+    folder = make_scene("forest", duration_s=5.2, resolution_scale=0.0625, progress=False)
     with h5py.File(_files(folder)["truth"]) as t:
         names = [n.decode() for n in t["/objects/name"][:]]
         k = names.index("tree_000")

@@ -13,12 +13,12 @@ import sys
 # subcommand -> (module, function, one-line help)
 COMMANDS: dict[str, tuple[str, str, str]] = {
     "synth": ("ttclab.synthetic", "cli_synth", "write a synthetic scene in the M3ED file layout"),
-    "info": ("ttclab.data", "cli_info", "describe a sequence (frames, duration, resolution, K, ground truth)"),
+    "info": ("ttclab.data", "cli_info", "describe a sequence (frames, duration, K, ground truth)"),
     "labels": ("ttclab.groundtruth", "cli_labels", "per-frame ground-truth TTC labels as CSV"),
     "run": ("ttclab.pipeline", "cli_run", "run the TTC pipeline on a sequence"),
-    "evaluate": ("ttclab.evaluate", "cli_evaluate", "evaluate pipeline runs against ground truth (Tables I-III)"),
+    "evaluate": ("ttclab.evaluate", "cli_evaluate", "evaluate runs against ground truth (Tables I-III)"),
     "report": ("ttclab.report", "cli_report", "figures for a run or an evaluation folder"),
-    "demo": ("ttclab.pipeline", "cli_demo", "the main job on embedded data: synthesize, run, evaluate, report"),
+    "demo": ("ttclab.pipeline", "cli_demo", "main job on embedded data: synthesize, run, evaluate"),
 }
 
 

@@ -12,7 +12,9 @@ can be tracked. They are multi-octave value noise (Perlin, "An image synthesizer
 here the lattice-value variant) low-pass filtered by the pixel footprint (octaves above the pixel
 Nyquist rate fade to their mean, a cheap form of mip-mapping that prevents aliasing shimmer), plus
 thresholded spots, bark cracks and bricks that give sharp corners for ORB/SIFT/XFeat. Shading is
-Lambertian with one sun direction and an ambient term.
+Lambertian with one sun direction and an ambient term; objects cast shadows on the ground (the static ones
+rasterised once into a :class:`ShadowMap`, moving ones traced per frame with shadow rays). The sky is a
+gradient with optional clouds "at infinity" (a texture on the ray direction: no depth, no parallax).
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Synthetic M3ED-format scenes with analytic ground truth (DESIGN.md §2, docs/ARCHITECTURE.md).
 
-A Spot-like robot walks through an analytic world (textured ground plane, vertical-cylinder trees, brick
-walls, pedestrians as textured cylinders, a sky gradient) that is ray-cast in numpy, one ray per pixel
+A Spot-like robot walks through an analytic world (textured ground plane, vertical-cylinder trees, some
+with dark low-contrast bark, brick walls, pedestrians as textured cylinders, a sky gradient with clouds at
+infinity, Lambert shading and cast shadows from one sun) that is ray-cast in numpy, one ray per pixel
 (:mod:`ttclab._raycast`). The generator writes exactly what an M3ED sequence holds
 
 * ``<name>_data.h5``: ``/ovc/rgb/data`` (N,H,W,3) u1 **BGR**, ``/ovc/{left,right}/data`` (N,H,W,1) u1,
@@ -34,8 +35,21 @@ Truth-file conventions (the layout is docs/ARCHITECTURE.md's):
   at least ``ground_height_m`` above the ground, within ``depth_cap_m`` (z in the RGB camera) and with
   ``|CPA| ≤ cpa_max_m``, and take the minimum TTC; ``inf`` where no point qualifies (``cpa_true`` NaN).
 
-Entry points: :func:`preset_config` (``PRESETS``: forest, wall-approach, crossing-pedestrian,
-stand-still), :func:`main`, and the ``python -m ttclab synth`` CLI (:func:`cli_synth`).
+Presets (``PRESETS``; the robot walks at ``speed_mps``, ~1 m/s, with a 2 Hz gait bob and sway):
+
+* ``forest`` (12 s): stands 0.6 s, walks at a tree straight ahead, stops 0.45 m before it (TTC < 1 s at
+  ~4.0–4.5 s), turns ~70° left in place, walks on and stops; a pedestrian walks at the robot and steps aside
+  at 0.75 m (true-motion TTC < 1 s at ~11.1–11.4 s, static-world labels see nothing); another pedestrian
+  passes 3.6 m to the side (outside the 3 m CPA radius); background trees keep ≥ 1.2 m off the path;
+* ``wall-approach`` (10 s): walks straight from 8 m at a brick wall (8 m × 3 m), stops 0.5 m before it and
+  stands; TTC = distance / speed falls through 1 s (~8.0–8.4 s);
+* ``crossing-pedestrian`` (10 s): a pedestrian crosses 1.0 m ahead of the walking robot (TTC < 1 s at
+  ~4.8–5.6 s), another crosses 7 m ahead, a third walks past on a parallel line 3.6 m away;
+* ``stand-still`` (9 s): the robot stands while a pedestrian walks at it from 8 m and steps aside at
+  0.75 m: only true-motion labels see the approach (~6.0–6.3 s).
+
+Entry points: :func:`preset_config`, :func:`main`, and the ``python -m ttclab synth`` CLI
+(:func:`cli_synth`).
 """
 
 from __future__ import annotations
@@ -45,6 +59,7 @@ import dataclasses
 import json
 import math
 import os
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -660,6 +675,21 @@ class _Context:
         return d.astype(np.float32)
 
 
+def _ordered_map(pool: ThreadPoolExecutor, fn, items: list, ahead: int):
+    """``map(fn, items)`` on a pool, in order, with at most ``ahead`` results pending (bounded memory)."""
+    pending: deque = deque()
+    it = iter(items)
+    for item in it:
+        pending.append(pool.submit(fn, item))
+        if len(pending) >= ahead:
+            break
+    while pending:
+        yield pending.popleft().result()
+        for item in it:
+            pending.append(pool.submit(fn, item))
+            break
+
+
 def _n_workers(conf: SyntheticConfig, n_frames: int) -> int:
     if conf.workers > 0:
         return conf.workers
@@ -739,7 +769,7 @@ def main(conf: SyntheticConfig, out_dir: Path | str) -> Path:
     # (own noise generator each), and nothing needs pickling or a ``__main__`` guard in user scripts.
     pool = ThreadPoolExecutor(workers) if workers > 1 else None
     if pool is not None:
-        results = pool.map(lambda job: getattr(ctx, job[0])(job[1]), jobs)
+        results = _ordered_map(pool, lambda job: getattr(ctx, job[0])(job[1]), jobs, ahead=2 * workers)
     else:
         results = (getattr(ctx, kind)(i) for kind, i in jobs)
     try:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import nbformat
+from _nbbuild import build_main
 
 CELLS: list[tuple[str, str, list[str]]] = [
     (
@@ -244,18 +244,5 @@ like the paper's LiDAR labels, see the robot's own motion only (module docstring
 ]
 
 
-def build(path: Path) -> None:
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    for kind, source, tags in CELLS:
-        new = nbformat.v4.new_markdown_cell if kind == "markdown" else nbformat.v4.new_code_cell
-        cell = new(source)
-        if tags:
-            cell.metadata["tags"] = tags
-        nb.cells.append(cell)
-    nbformat.validate(nb)
-    nbformat.write(nb, str(path))
-
-
 if __name__ == "__main__":
-    build(Path(__file__).resolve().parents[1] / "01_dataset.ipynb")
+    print(build_main(CELLS, __file__))

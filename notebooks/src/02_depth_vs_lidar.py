@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import nbformat
+from _nbbuild import build_main
 
 CELLS: list[tuple[str, str, list[str]]] = [
     (
@@ -189,20 +189,5 @@ m3ed_table.set_index(["backend", "range"]) if m3ed_table is not None else 'no M3
 ]
 
 
-def build(path: Path | None = None) -> Path:
-    """Write the notebook (no outputs) and return its path."""
-    path = path or Path(__file__).resolve().parents[1] / "02_depth_vs_lidar.ipynb"
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    for kind, src, tags in CELLS:
-        cell = nbformat.v4.new_markdown_cell(src) if kind == "markdown" else nbformat.v4.new_code_cell(src)
-        if tags:
-            cell.metadata["tags"] = list(tags)
-        nb.cells.append(cell)
-    nbformat.validate(nb)
-    nbformat.write(nb, str(path))
-    return path
-
-
 if __name__ == "__main__":
-    print(build())
+    print(build_main(CELLS, __file__))

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import nbformat
+from _nbbuild import build_main
 
 CELLS: list[tuple[str, str, list[str]]] = [
     (
@@ -83,6 +83,8 @@ else:
     )
     seq = open_sequence(synthetic.main(conf, out / f"{preset}_s{seed}"))
 frames, object_ids = features.load_frames(seq, start_frame, n_frames, image_scale)
+truth = getattr(seq, "truth", None)
+object_kinds = [str(k) for k in truth.objects["kind"]] if truth is not None else None
 print(seq, "| frames used:", len(frames), "| image", frames[0].shape[1], "x", frames[0].shape[0])""",
         [],
     ),
@@ -97,7 +99,8 @@ fconf = features.FeatureConfig(max_keypoints=max_keypoints, torch_threads=torch_
 stats = {}
 for name in names:
     stats[name] = features.sequence_statistics(features.make_frontend(name, fconf), frames, object_ids,
-                                               cell_px=cell_px, lags=match_lags)
+                                               cell_px=cell_px, lags=match_lags,
+                                               object_kinds=object_kinds)
 table = pd.DataFrame([s.summary(min_track_len) for s in stats.values()]).set_index("frontend")
 table.round(3)""",
         [],
@@ -129,7 +132,7 @@ fig.savefig(FIG_DIR / f"03_keypoints_matched_{seq.kind}.png", dpi=110)""",
         """## Spatial coverage
 Share of grid cells (`cell_px` pixels) that hold a keypoint matched into the next frame, median over
 frame pairs. "dark / low contrast" counts only cells that are mostly dark or flat; "obstacles" only cells
-mostly covered by an object (synthetic truth).""",
+mostly covered by an object (synthetic truth), also split by object kind (trees, pedestrians, walls, ...).""",
         [],
     ),
     (
@@ -139,8 +142,10 @@ mostly covered by an object (synthetic truth).""",
     "coverage_dark": "dark / low contrast",
     "coverage_objects": "obstacles",
 }
+labels.update({c: c.removeprefix("coverage_") + "s" for c in table.columns
+               if c.startswith("coverage_") and c not in labels})  # per object kind (synthetic)
 cov = table[list(labels)].rename(columns=labels)
-ax = cov.plot.bar(figsize=(7, 3.5), rot=0)
+ax = cov.plot.bar(figsize=(8, 3.5), rot=0)
 ax.set_ylabel("share of cells with a match")
 ax.set_ylim(0, 1)
 ax.figure.tight_layout()
@@ -192,20 +197,5 @@ timing.round(1)""",
 ]
 
 
-def build(path: Path | None = None) -> Path:
-    """Write the notebook (no outputs) and return its path."""
-    path = path or Path(__file__).resolve().parents[1] / "03_keypoints.ipynb"
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    for kind, src, tags in CELLS:
-        cell = nbformat.v4.new_markdown_cell(src) if kind == "markdown" else nbformat.v4.new_code_cell(src)
-        if tags:
-            cell.metadata["tags"] = list(tags)
-        nb.cells.append(cell)
-    nbformat.validate(nb)
-    nbformat.write(nb, str(path))
-    return path
-
-
 if __name__ == "__main__":
-    print(build())
+    print(build_main(CELLS, __file__))

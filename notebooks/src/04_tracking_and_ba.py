@@ -46,7 +46,7 @@ n_frames = 60
 frontend = "orb"
 backend = "default"  # ttclab.ttc.preset name: "default" or "paper"
 depth = "truth"  # "truth" (synthetic only) or a ttclab.depth back-end name
-status_frame = -1  # which traced frame to draw (index into the trace; -1 = the one with most TTC points)""",
+status_frame = -1  # which traced frame to draw (index into the trace; -1 = the lowest minimum TTC)""",
         ["parameters"],
     ),
     (
@@ -179,8 +179,9 @@ here, so ground points a metre or two ahead show up as TTC_VALID: without that r
     ),
     (
         "code",
-        """k = status_frame if status_frame >= 0 else int(np.argmax(
-    [np.sum(np.isin(r["status"], [Status.TTC_VALID, Status.MIN_TTC])) for r in trace]))
+        """# default: the most critical frame (lowest minimum TTC)
+k = status_frame if status_frame >= 0 else int(np.nanargmin(
+    [r["decision"].min_ttc_s if np.isfinite(r["decision"].min_ttc_s) else np.nan for r in trace]))
 rec = trace[k]
 img = seq.rgb(rec["i"])
 fig, ax = plt.subplots(figsize=(9, 9 * img.shape[0] / img.shape[1]))
@@ -215,7 +216,9 @@ rotations (R_nᵀ R_k q_k), which isolates the BA's rotation/scale error from th
     (
         "code",
         """win = rec["window"]
-tid = d.chosen_track_id if d.chosen_track_id >= 0 else int(win.track_ids[0]) if win.n_tracks else -1
+# the farthest fully-tracked point within 15 m: camera rotation moves far points the most
+far = np.where(win.mask.all(axis=1) & (win.depth_m[:, -1] < 15), win.depth_m[:, -1], -1.0)
+tid = int(win.track_ids[np.argmax(far)]) if win.n_tracks and far.max() > 0 else -1
 if tid >= 0:
     poses = np.stack([seq.world_T_cam(j) for j in rec["window_frames"]])
     tr = track_trajectories(rec, tid, poses)
@@ -228,7 +231,7 @@ if tid >= 0:
         ax[1].plot(tr["t_s"], p[:, 2], style, label=name)
     ax[0].set_xlabel("x (m)")
     ax[0].set_ylabel("z (m)")
-    ax[0].set_title(f"track {tid} in the ground plane")
+    ax[0].set_title(f"track {tid} (the farthest in the window) in the ground plane")
     ax[0].legend(fontsize=8)
     ax[1].set_xlabel("t − t_now (s)")
     ax[1].set_ylabel("z (m)")
