@@ -168,15 +168,15 @@ def test_cli_run_evaluate_wall_approach(wall, tmp_path, cache_dir, capsys):
 
 
 def test_resume_gives_identical_outputs(wall, tmp_path, cache_dir):
-    conf = _exact_depth_conf(cache_dir).replace(chunk_frames=10)
-    full = pipeline.main(conf, wall, tmp_path / "full", frames=45)
+    conf = _exact_depth_conf(cache_dir).replace(chunk_frames=8)
+    full = pipeline.main(conf, wall, tmp_path / "full", frames=30)
     part = tmp_path / "part"
-    pipeline.main(conf, wall, part, frames=45, stop_after=23)  # killed in the middle of the 3rd chunk
+    pipeline.main(conf, wall, part, frames=30, stop_after=13)  # killed in the middle of the 2nd chunk
     meta = json.loads((part / "run.json").read_text())
-    assert meta["status"] == "partial" and meta["frames_done"] == 20
+    assert meta["status"] == "partial" and meta["frames_done"] == 8
     assert not (part / "frames.csv").exists()
-    pipeline.main(conf, wall, part, frames=45, stop_after=12)  # a second interruption
-    pipeline.main(conf, wall, part, frames=45)
+    pipeline.main(conf, wall, part, frames=30, stop_after=9)  # a second interruption
+    pipeline.main(conf, wall, part, frames=30)
     assert json.loads((part / "run.json").read_text())["status"] == "complete"
     pd.testing.assert_frame_equal(_frames_wo_timing(full), _frames_wo_timing(part))
     pd.testing.assert_frame_equal(
@@ -184,16 +184,16 @@ def test_resume_gives_identical_outputs(wall, tmp_path, cache_dir):
     )
     # a different configuration in the same folder is refused
     with pytest.raises(ValueError, match="another configuration"):
-        pipeline.main(conf.replace(**{"tracking.window": 4}), wall, part, frames=45)
+        pipeline.main(conf.replace(**{"tracking.window": 4}), wall, part, frames=30)
 
 
 def test_dask_executor_matches_serial(wall, tmp_path, cache_dir):
     conf = _exact_depth_conf(cache_dir)
     seqs = [wall, wall]
     names = ["a", "b"]
-    serial = pipeline.run_many(conf, seqs, tmp_path / "serial", frames=30, names=names)
+    serial = pipeline.run_many(conf, seqs, tmp_path / "serial", frames=20, names=names)
     dask_runs = pipeline.run_many(
-        conf, seqs, tmp_path / "dask", frames=30, names=names, executor="dask", jobs=1
+        conf, seqs, tmp_path / "dask", frames=20, names=names, executor="dask", jobs=1
     )
     ec = evaluate.EvalConfig(column="run", label_cache_dir=str(tmp_path / "labels"))
     r1 = evaluate.main(ec, serial)

@@ -1,6 +1,6 @@
 """TTC geometry: lifting, relative motion, closest point of approach, time to collision, motion primitive.
 
-Conventions (DESIGN.md §3, pinned by ``tests/test_geometry_conventions.py``):
+Conventions (DESIGN.md §3, pinned by ``tests/test_geometry.py``):
 
 * camera axes are OpenCV's: x right, y down, z forward; units are metres and seconds;
 * ``r`` is a point's position relative to the *current* camera, in the current camera's axes;

@@ -7,9 +7,8 @@ rewrites the notebook (without outputs). Execute it with
 
 from __future__ import annotations
 
-from pathlib import Path
 
-import nbformat
+from _nbbuild import build_main
 
 CELLS: list[tuple[str, str, list[str]]] = [
     (
@@ -256,20 +255,5 @@ for sigma in noise_levels:
 ]
 
 
-def build(path: Path | None = None) -> Path:
-    """Write the notebook (no outputs) and return its path."""
-    path = path or Path(__file__).resolve().parents[1] / "00_ttc_geometry_primer.ipynb"
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    for kind, src, tags in CELLS:
-        cell = nbformat.v4.new_markdown_cell(src) if kind == "markdown" else nbformat.v4.new_code_cell(src)
-        if tags:
-            cell.metadata["tags"] = tags
-        nb.cells.append(cell)
-    nbformat.validate(nb)
-    nbformat.write(nb, str(path))
-    return path
-
-
 if __name__ == "__main__":
-    print(build())
+    print(build_main(CELLS, __file__))

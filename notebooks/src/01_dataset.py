@@ -7,7 +7,6 @@ Run ``/work/venv/bin/python notebooks/src/01_dataset.py`` from the repository ro
 
 from __future__ import annotations
 
-from pathlib import Path
 
 from _nbbuild import build_main
 

@@ -7,7 +7,6 @@ notebook (without outputs). Execute it with
 
 from __future__ import annotations
 
-from pathlib import Path
 
 from _nbbuild import build_main
 
