@@ -24,6 +24,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from ttclab.geometry import undistort_normalised
+
 SKY = -1
 GROUND = 0
 _NEAR_M = 1e-3
@@ -59,31 +61,10 @@ class CameraModel:
         return float(self.K[0, 0])
 
 
-def undistort_exact(uv: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """Undistorted normalised coordinates (x, y) of distorted pixels, iterated to convergence.
-
-    ``cv2.undistortPoints`` stops after 5 fixed-point iterations by default; a tight termination
-    criterion makes the rendered rays consistent with the written calibration to ~1e-9.
-
-    Args:
-        uv: (N, 2) distorted pixel coordinates.
-        K: (3, 3) intrinsics.
-        dist: (4,) radtan coefficients.
-
-    Returns:
-        (N, 2) normalised undistorted coordinates.
-    """
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-12)
-    out = cv2.undistortPoints(
-        np.asarray(uv, np.float64).reshape(-1, 1, 2), K, np.asarray(dist, np.float64), criteria=crit
-    )
-    return out.reshape(-1, 2)
-
-
 def make_camera(K: np.ndarray, dist: np.ndarray, width: int, height: int) -> CameraModel:
     """Build a :class:`CameraModel`: one ray per distorted pixel centre (undistorted with ``dist``)."""
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    xy = undistort_exact(np.stack([u.ravel(), v.ravel()], axis=1), K, dist).reshape(height, width, 2)
+    xy = undistort_normalised(np.stack([u.ravel(), v.ravel()], axis=1), K, dist).reshape(height, width, 2)
     rays = np.concatenate([xy, np.ones((height, width, 1))], axis=2)
     col_x = np.stack([xy[..., 0].min(axis=0), xy[..., 0].max(axis=0)], axis=1)
     row_y = np.stack([xy[..., 1].min(axis=1), xy[..., 1].max(axis=1)], axis=1)

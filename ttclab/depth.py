@@ -54,6 +54,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from ttclab import __version__
 from ttclab.geometry import project_points
 
 __all__ = [
@@ -734,17 +735,6 @@ def _safe(name: str) -> str:
     return _SAFE.sub("_", str(name)) or "_"
 
 
-def _ttclab_version() -> str:
-    # the installed distribution's version: ``ttclab.__version__`` is not importable when the package is
-    # seen as a namespace package (an editable install made before ttclab/__init__.py existed)
-    from importlib import metadata
-
-    try:
-        return metadata.version("ttclab")
-    except metadata.PackageNotFoundError:  # pragma: no cover - running from a plain checkout
-        return "unknown"
-
-
 class DepthCache:
     """A crash-safe on-disk store of depth maps keyed by (sequence, back-end key, timestamp).
 
@@ -792,7 +782,7 @@ class DepthCache:
                                  compression_opts=4, shuffle=True)
                 f.attrs.update({"sequence": str(seq_name), "backend": str(key), "ts_us": int(ts_us),
                                 "frame": int(frame), "config_json": json.dumps(config or {}, default=str),
-                                "ttclab_version": _ttclab_version()})
+                                "ttclab_version": __version__})
             os.replace(tmp, p)
         finally:
             with contextlib.suppress(FileNotFoundError):

@@ -49,6 +49,7 @@ import pandas as pd
 import yaml
 from tqdm.auto import tqdm
 
+from ttclab import __version__
 from ttclab.depth import CacheConfig, DepthConfig, make_depth_backend
 from ttclab.features import FeatureConfig, Features, make_frontend, match_to_history
 from ttclab.ground import GroundConfig, fit_ground_plane, is_ground, lower_image_mask
@@ -72,16 +73,6 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
-
-
-def _ttclab_version() -> str:
-    # importlib.metadata, not ``ttclab.__version__``: the editable install may expose ttclab as a namespace
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("ttclab")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 FRAME_COLUMNS = [
@@ -836,7 +827,7 @@ def main(
         "frames_requested": n_total,
         "status": "running",
         "frames_done": 0,
-        "ttclab_version": _ttclab_version(),
+        "ttclab_version": __version__,
     }
     _atomic_write_text(meta_path, json.dumps(meta, indent=2))
 

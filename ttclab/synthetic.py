@@ -69,6 +69,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
+from ttclab import __version__
 from ttclab._raycast import (
     CameraModel,
     Lighting,
@@ -78,13 +79,6 @@ from ttclab._raycast import (
     render,
 )
 from ttclab.geometry import GeometryConfig, closest_point_of_approach, time_to_collision
-
-try:  # robust to an editable install that resolves ttclab as a namespace package
-    from ttclab import __version__
-except ImportError:  # pragma: no cover
-    from importlib.metadata import version as _version
-
-    __version__ = _version("ttclab")
 
 __all__ = [
     "PRESETS",
