@@ -8,6 +8,7 @@ depth: simulated-monocular         # UniDepth-class error model on the sensor de
 features:
   match_lags: [1, 2]               # also match frame n-2: bridges one-frame dropouts
 match_filter: true                 # motion-smoothness filter against descriptor mismatches
+hybrid_lifting: true               # BA inliers: static-landmark trajectory (SBA ego-motion); BA outliers (movers): per-observation
 sba_fallback: true                 # too few tracks for the SBA: decide on the raw lifted points
 tracking:
   window: 5

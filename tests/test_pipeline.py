@@ -48,6 +48,7 @@ def test_presets_differ_where_documented():
     assert tuple(paper.features.match_lags) == (1,) and tuple(default.features.match_lags) == (1, 2)
     assert paper.tracking.max_lag == 1 and default.tracking.max_lag == 2
     assert not paper.match_filter and default.match_filter
+    assert not paper.hybrid_lifting and default.hybrid_lifting
     with pytest.raises(ValueError, match="preset"):
         PipelineConfig.preset("best")
 
@@ -213,3 +214,42 @@ def test_bad_inputs(tmp_path):
         PipelineConfig.load(tmp_path / "missing.yaml")
     with pytest.raises(ValueError, match="executor"):
         pipeline.run_many(PipelineConfig(), [tmp_path], tmp_path / "o", executor="slurm")
+
+
+def test_merge_decisions_takes_static_for_inliers_and_own_motion_for_outliers():
+    from ttclab.geometry import GeometryConfig
+    from ttclab.tracking import Status
+    from ttclab.ttc import FrameDecision
+
+    V = int(Status.TTC_VALID)
+
+    def dec(ttc, cpa_x):
+        n = len(ttc)
+        st = np.array([V if np.isfinite(t) else int(Status.RECEDING) for t in ttc], np.int8)
+        cpa = np.stack([np.asarray(cpa_x, float), np.zeros(n), np.full(n, 0.5)], axis=1)
+        return FrameDecision(
+            ts_us=0,
+            track_ids=np.array([10, 11, 12]),
+            status=st,
+            ttc_s=np.asarray(ttc, float),
+            cpa=cpa,
+            velocity=np.zeros((n, 3)),
+            position=np.zeros((n, 3)),
+            min_ttc_s=float(np.min(ttc)),
+            chosen_track_id=-1,
+            primitive=np.full(2, np.nan),
+            alarm=False,
+        )
+
+    static = dec([0.4, 2.0, 3.0], [0.5, 0.5, 0.5])  # static-landmark view: track 10 looks imminent
+    moving = dec([5.0, 1.5, 0.8], [-0.5, -0.5, -0.5])  # per-observation view
+    # tracks 10, 11 are BA inliers (static view), 12 an outlier (its own motion): min = 0.4 s of track 10
+    m = pipeline.merge_decisions(static, moving, np.array([True, True, False]), GeometryConfig())
+    assert m.chosen_track_id == 10 and m.min_ttc_s == pytest.approx(0.4) and m.alarm
+    # away from the chosen track's CPA (x, z) = (0.5, 0.5): m = -(0.5, 0.5) / |.|
+    np.testing.assert_allclose(m.primitive, [-(0.5**0.5), -(0.5**0.5)])
+    # track 10 an outlier instead: its own motion says 5 s; the minimum is outlier 12 at 0.8 s
+    m = pipeline.merge_decisions(static, moving, np.array([False, True, False]), GeometryConfig())
+    assert m.chosen_track_id == 12 and m.min_ttc_s == pytest.approx(0.8)
+    assert list(m.status) == [V, V, int(Status.MIN_TTC)]
+    np.testing.assert_allclose(m.primitive, [0.5**0.5, -(0.5**0.5)])  # CPA (-0.5, 0.5) of track 12

@@ -824,7 +824,8 @@ def main(conf: EvalConfig, run_dirs, out_dir: str | Path | None = None) -> EvalR
         fr = match_frames(pred, labels, conf.alarm_ttc_s)
         fr["run"] = str(run.resolve())
         unmatched = int((fr["has_gt"] & ~fr["matched"]).sum())
-        if unmatched:
+        partial_by_request = meta.get("frames_requested", meta.get("n_frames")) != meta.get("n_frames")
+        if unmatched and not partial_by_request:
             log.warning("%s: %d ground-truth frames have no prediction (run incomplete?)", run, unmatched)
         per_seq[name] = fr
     result = evaluate_frames(per_seq, conf)

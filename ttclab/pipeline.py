@@ -193,7 +193,9 @@ class PipelineConfig:
         ``default``: n−2 matching (bridges one-frame dropouts), the motion-smoothness match filter, the
         traversable-ground rule (plane fitted to the predicted depth), an SBA scale prior (λ = 1: depth is
         metric), the decision's default preset (per-observation lifting, rotation-compensated relative
-        motion, robust BA).
+        motion, robust BA) with hybrid lifting (BA inliers: static-landmark trajectories; measured on four
+        synthetic scenes with simulated-monocular depth: 171 instead of 724 false positives at similar
+        recall).
         """
         from ttclab import ttc
 
@@ -212,6 +214,7 @@ class PipelineConfig:
                 decision=dataclasses.replace(be.decision, sba=sba),
                 ground=GroundConfig(enabled=True, source="fit"),
                 match_filter=True,
+                hybrid_lifting=True,
             )
         else:
             conf = cls(
@@ -932,8 +935,10 @@ def load_keypoints(run_dir: str | Path, frame: int | None = None) -> pd.DataFram
 
 
 def _run_one(args) -> str:
-    conf_dict, seq_path, out_dir, frames = args
-    return str(main(PipelineConfig.from_dict(conf_dict), seq_path, out_dir, frames=frames))
+    conf_dict, seq_path, out_dir, frames, overwrite = args
+    return str(
+        main(PipelineConfig.from_dict(conf_dict), seq_path, out_dir, frames=frames, overwrite=overwrite)
+    )
 
 
 def run_many(
@@ -946,6 +951,7 @@ def run_many(
     scheduler: str | None = None,
     frames: int | None = None,
     names: list[str] | None = None,
+    overwrite: bool = False,
 ) -> list[Path]:
     """Run the pipeline on several sequences, in parallel.
 
@@ -959,6 +965,7 @@ def run_many(
         scheduler: a dask scheduler address (``"tcp://host:8786"``) or a ``distributed.Client``.
         frames: only the first ``frames`` frames of every sequence.
         names: output folder names (default: derived from the paths, made unique).
+        overwrite: replace runs of another configuration found in the output folders (else an error).
 
     Returns:
         the run folders, in the order of ``seq_paths``.
@@ -974,7 +981,7 @@ def run_many(
     outs = [Path(out_root) / n for n in names]
     # the bar of each worker would interleave; keep it in the serial case only
     cd = conf.to_dict() if jobs == 1 and executor != "dask" else conf.replace(progress=False).to_dict()
-    tasks = [(cd, p, str(o), frames) for p, o in zip(seq_paths, outs)]
+    tasks = [(cd, p, str(o), frames, overwrite) for p, o in zip(seq_paths, outs)]
     if executor == "dask":
         return [Path(r) for r in _run_dask(tasks, jobs, scheduler)]
     if executor != "process":
@@ -1033,6 +1040,7 @@ def sweep(
     executor: str = "process",
     frames: int | None = None,
     extra: dict | None = None,
+    overwrite: bool = True,
 ) -> pd.DataFrame:
     """Run an ablation: one pipeline run per value of one (dotted) parameter, evaluated on all sequences.
 
@@ -1046,6 +1054,8 @@ def sweep(
         out_root: runs go to ``out_root/<param>=<value>/<sequence>``; finished runs are reused.
         eval_conf: ``ttclab.evaluate.EvalConfig`` (default ``EvalConfig()``).
         jobs, executor, frames: as in :func:`run_many`.
+        overwrite: replace earlier runs of another base configuration in ``out_root`` (finished runs of
+            the same configuration are always reused).
         extra: fixed dotted overrides applied to every run of the sweep.
 
     Returns:
@@ -1063,7 +1073,9 @@ def sweep(
             raise ValueError(f"sweep: parameter {param!r} needs {len(keys)} values per entry, got {v!r}")
         conf = base_conf.replace(**(extra or {}), **dict(zip(keys, vals)))
         run_root = Path(out_root) / f"{param.replace('+', '_')}={_value_label(v)}"
-        runs = run_many(conf, seq_paths, run_root, jobs=jobs, executor=executor, frames=frames)
+        runs = run_many(
+            conf, seq_paths, run_root, jobs=jobs, executor=executor, frames=frames, overwrite=overwrite
+        )
         ev_conf = dataclasses.replace(
             eval_conf, label_cache_dir=eval_conf.label_cache_dir or str(Path(out_root) / "_labels")
         )
@@ -1174,7 +1186,9 @@ def demo(
         if depth:
             over["depth"] = depth
         conf = PipelineConfig.preset(name, **over)
-        runs = run_many(conf, scenes, out / "runs" / name, jobs=jobs, names=[Path(s).name for s in scenes])
+        runs = run_many(
+            conf, scenes, out / "runs" / name, jobs=jobs, names=[Path(s).name for s in scenes], overwrite=True
+        )
         ev_conf = evaluate.EvalConfig(label_cache_dir=str(out / "labels"))
         res = evaluate.main(ev_conf, runs, out / "eval" / name)
         report.main(runs, out / "eval" / name, out / "figures" / name)

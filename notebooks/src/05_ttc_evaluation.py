@@ -56,7 +56,8 @@ fig_dir = REPO_ROOT / "figures"
 fig_dir.mkdir(exist_ok=True)
 if full:
     tuning_spec = [("forest", 0)]
-    eval_specs = [(p, s) for p in ("forest", "wall-approach", "crossing-pedestrian", "stand-still") for s in (1, 2)]
+    presets = ("forest", "wall-approach", "crossing-pedestrian", "stand-still")
+    eval_specs = [(p, s) for p in presets for s in (1, 2)]
 else:  # short scenes for CI (< 3 min): a 2 m/s wall approach and a crossing pedestrian
     tuning_spec = [("forest", 0, {"duration_s": 2.0})]  # tuning scene: not evaluated
     eval_specs = [("wall-approach", 1, {"speed_mps": 2.0, "duration_s": 5.5}),
@@ -75,7 +76,8 @@ results, runs = {}, {}
 for name in ("default", "paper"):
     conf = pipeline.PipelineConfig.preset(name, depth=depth, frontend=frontend, progress=False,
                                           cache_dir=str(work / "cache"))
-    runs[name] = pipeline.run_many(conf, list(evals) + list(m3ed_paths), work / "runs" / name, jobs=jobs)
+    runs[name] = pipeline.run_many(conf, list(evals) + list(m3ed_paths), work / "runs" / name, jobs=jobs,
+                                   overwrite=True)
     results[name] = evaluate.main(ec, runs[name], work / "eval" / name)
 summary = pd.DataFrame({n: r.headline() for n, r in results.items()}).T
 summary[["precision", "recall", "action_success", "tp", "fp", "tn", "fn", "obstacles", "obstacles_detected",
@@ -95,7 +97,8 @@ for name, res in results.items():
 for name, res in results.items():
     display(Markdown(f"**{name}**\n\n" + evaluate.format_markdown(res.table2, index_name="")
                      + "\n" + evaluate.format_markdown(res.table3)))
-    print(f"{name}: obstacles detected {res.headline()['obstacles_detected']} of {res.headline()['obstacles']}")
+    h = res.headline()
+    print(f"{name}: obstacles detected {h['obstacles_detected']} of {h['obstacles']}")
 
 # %% [markdown]
 # ## Predicted vs ground-truth minimum TTC per frame
@@ -127,8 +130,8 @@ i = int(tp[0]) if len(tp) else int(frames0["min_ttc_s"].fillna(float("inf")).idx
 seq0 = open_sequence(evals[0])
 fig, ax = plt.subplots(figsize=(9, 5.6))
 report.plot_keypoint_status(seq0.rgb(i), pipeline.load_keypoints(run0, i), ax,
-                            title=f"{seq0.name} frame {i}: predicted min TTC {frames0['min_ttc_s'][i]:.2f} s, "
-                                  f"ground truth {fr0['gt_ttc_s'][i]:.2f} s")
+                            title=f"{seq0.name} frame {i}: predicted min TTC "
+                                  f"{frames0['min_ttc_s'][i]:.2f} s, ground truth {fr0['gt_ttc_s'][i]:.2f} s")
 fig.tight_layout()
 fig.savefig(fig_dir / "05_keypoint_status.png", dpi=110)
 
@@ -157,13 +160,15 @@ fig.savefig(fig_dir / "05_failure_split.png", dpi=110)
 # %%
 tum = tum_clip_dir() if tum_path is None else (Path(tum_path) if tum_path else None)
 if tum is not None:
-    for lifting in ("per-observation", "static-landmark"):
+    variants = {"default (hybrid lifting)": {}, "per-observation only": {"hybrid_lifting": False},
+                "static-landmark": {"decision.lifting": "static-landmark"}}
+    for label, over in variants.items():
         conf = pipeline.PipelineConfig.preset("default", depth="sensor", progress=False,
                                               cache_dir=str(work / "cache"))
-        conf = conf.replace(**{"ground.enabled": False, "decision.lifting": lifting})
-        run = pipeline.main(conf, tum, work / "runs" / f"tum_{lifting}", overwrite=True)
+        conf = conf.replace(**{"ground.enabled": False, **over})
+        run = pipeline.main(conf, tum, work / "runs" / f"tum_{label.split()[0]}", overwrite=True)
         err = evaluate.keypoint_ttc_errors(run)
-        print(f"TUM, {lifting}: {len(err)} keypoint TTCs, median relative error "
+        print(f"TUM, {label}: {len(err)} keypoint TTCs, median relative error "
               f"{100 * err['rel_error'].median():.1f} %, median TTC {err['ttc_s'].median():.2f} s "
               f"(ground truth {err['ttc_gt_s'].median():.2f} s)")
     fig, ax = plt.subplots(figsize=(5, 4))
@@ -173,7 +178,7 @@ if tum is not None:
     ax.set_ylim(0, 6)
     ax.set_xlabel("ground-truth TTC (s)")
     ax.set_ylabel("predicted TTC (s)")
-    ax.set_title("TUM fr1/xyz, per keypoint (static-landmark)")
+    ax.set_title("TUM fr1/xyz, per keypoint (static-landmark lifting)")
     fig.tight_layout()
     fig.savefig(fig_dir / "05_tum_keypoint_ttc.png", dpi=110)
 '''
@@ -188,7 +193,8 @@ def cells(source: str) -> list[tuple[str, str, list[str]]]:
         tags = ["parameters"] if "parameters" in header else []
         text = body.strip("\n")
         if kind == "markdown":
-            text = "\n".join(line[2:] if line.startswith("# ") else line.lstrip("#") for line in text.splitlines())
+            lines = text.splitlines()
+            text = "\n".join(ln[2:] if ln.startswith("# ") else ln.lstrip("#") for ln in lines)
         out.append((kind, text, tags))
     return out
 

@@ -35,10 +35,10 @@ jump_values = []  # e.g. [0.5, 1.0, 2.0, 4.0]
 depth_backends = []  # e.g. ["sensor", "simulated-monocular", "stereo-sgbm"]
 noise_levels = []  # simulated-monocular level, e.g. [0.0, 0.5, 1.0, 2.0]
 frontends = []  # e.g. ["orb", "sift", "xfeat-lighterglue"]
-liftings = ["per-observation", "static-landmark"]
+liftings = []  # e.g. ["per-observation", "static-landmark"] (with hybrid_lifting of the base: see `hybrid`)
 hybrid = [False, True]
 sba_on_off = [True, False]
-frames = 110  # frames per scene (None = all)
+frames = 100  # frames per scene (None = all)
 jobs = 2
 
 # %%
@@ -65,8 +65,10 @@ if full:
     depth_backends = depth_backends or ["sensor", "simulated-monocular", "stereo-sgbm"]
     noise_levels = noise_levels or [0.0, 0.25, 0.5, 1.0, 2.0]
     frontends = frontends or ["orb", "sift", "xfeat-lighterglue"]
+    liftings = liftings or ["per-observation", "static-landmark"]
     frames = None
-    specs = [(p, s) for p in ("forest", "wall-approach", "crossing-pedestrian", "stand-still") for s in (1, 2)]
+    presets = ("forest", "wall-approach", "crossing-pedestrian", "stand-still")
+    specs = [(p, s) for p in presets for s in (1, 2)]
 else:
     specs = [("wall-approach", 1, {"speed_mps": 2.0, "duration_s": 5.5})]
 scenes = pipeline.synthesize_scenes(specs, work / "scenes", jobs=jobs)
