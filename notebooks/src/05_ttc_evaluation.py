@@ -10,9 +10,7 @@ Cells are written jupytext-style: ``# %% [markdown]`` / ``# %%`` markers, the fi
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import nbformat
+from _nbbuild import build_main
 
 SOURCE = r'''
 # %% [markdown]
@@ -199,19 +197,7 @@ def cells(source: str) -> list[tuple[str, str, list[str]]]:
     return out
 
 
-def build(path: Path | None = None) -> Path:
-    path = path or Path(__file__).resolve().parents[1] / "05_ttc_evaluation.ipynb"
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    for kind, text, tags in cells(SOURCE):
-        cell = nbformat.v4.new_markdown_cell(text) if kind == "markdown" else nbformat.v4.new_code_cell(text)
-        if tags:
-            cell.metadata["tags"] = tags
-        nb.cells.append(cell)
-    nbformat.validate(nb)
-    nbformat.write(nb, str(path))
-    return path
-
+CELLS = cells(SOURCE)
 
 if __name__ == "__main__":
-    print(build())
+    print(build_main(CELLS, __file__))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-import nbformat
+from _nbbuild import build_main
 
 SOURCE = r'''
 # %% [markdown]
@@ -38,7 +38,7 @@ frontends = []  # e.g. ["orb", "sift", "xfeat-lighterglue"]
 liftings = []  # e.g. ["per-observation", "static-landmark"] (with hybrid_lifting of the base: see `hybrid`)
 hybrid = [False, True]
 sba_on_off = [True, False]
-frames = 100  # frames per scene (None = all)
+frames = None  # frames per scene (None = all; the wall reaches TTC < 1 s only after ~4 s)
 jobs = 2
 
 # %%
@@ -124,26 +124,14 @@ print(evaluate.format_markdown(results[cols].set_index("param")))
 '''
 
 
-def _builder():
+def _parser():
     spec = importlib.util.spec_from_file_location("nb05", Path(__file__).with_name("05_ttc_evaluation.py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod.cells
 
 
-def build(path: Path | None = None) -> Path:
-    path = path or Path(__file__).resolve().parents[1] / "06_ablations.ipynb"
-    nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
-    for kind, text, tags in _builder()(SOURCE):
-        cell = nbformat.v4.new_markdown_cell(text) if kind == "markdown" else nbformat.v4.new_code_cell(text)
-        if tags:
-            cell.metadata["tags"] = tags
-        nb.cells.append(cell)
-    nbformat.validate(nb)
-    nbformat.write(nb, str(path))
-    return path
-
+CELLS = _parser()(SOURCE)
 
 if __name__ == "__main__":
-    print(build())
+    print(build_main(CELLS, __file__))
