@@ -186,6 +186,25 @@ def test_simulated_scale_bias_and_jitter_statistics():
     assert t.loc["all", "scale_bias"] == pytest.approx(1 / 1.04, abs=0.01)
 
 
+def test_simulated_noise_is_temporally_correlated_as_configured():
+    # noise only, on a constant map: e_i = pred_i / gt − 1 = σ·n_i with n_i = √(1−f)·slow(t_i) + √f·fast_i.
+    # Frames 40 ms apart share the slow key fields: corr = (1 − f)·cos(π/2 · Δt/T) (phase 0 -> 0.04);
+    # frames exactly T apart: slow(0) = key_0, slow(T) = key_1, independent -> corr ≈ 0.
+    seq = FakeSeq([np.full((120, 160), 5.0, np.float32)] * 30)
+    conf = SimulatedMonocularConfig()
+    f, T = conf.noise_frame_fraction, conf.noise_corr_time_s
+    be = _sim(scale_bias=0.0, scale_jitter=0.0, edge_px=0.0, far_compress=0.0)
+    err = [be.predict(seq, i).ravel() / 5.0 - 1 for i in (0, 1, 25)]
+    assert T == pytest.approx(1.0) and 25 * 0.04 == pytest.approx(T)
+    # corr. length 3.2 px on 160x120: ~1800 independent samples, standard error of a correlation ≈ 0.02
+    expected = (1 - f) * np.cos(np.pi / 2 * 0.04 / T)
+    assert np.corrcoef(err[0], err[1])[0, 1] == pytest.approx(expected, abs=0.03)
+    assert abs(np.corrcoef(err[0], err[2])[0, 1]) < 0.1
+    flicker = _sim(scale_bias=0.0, scale_jitter=0.0, edge_px=0.0, far_compress=0.0, noise_corr_time_s=0.0)
+    e0, e1 = (flicker.predict(seq, i).ravel() / 5.0 - 1 for i in (0, 1))
+    assert abs(np.corrcoef(e0, e1)[0, 1]) < 0.1
+
+
 def test_simulated_noise_abs_rel_matches_configured_level():
     # noise only: AbsRel = σ · E|n| = σ · sqrt(2/π) for a unit-variance Gaussian field
     seq = FakeSeq([np.full((240, 320), 6.0, np.float32)] * 20)

@@ -170,8 +170,13 @@ class SimulatedMonocularConfig:
                = far_knee_m · (D2/far_knee_m)^(1 − λ·far_compress)   beyond it (far range compressed)
         D̂      ← min(D̂, max_depth_m)                (saturation of the metric head)
 
-    ξ_i and n are drawn from ``numpy.random.default_rng([seed, crc32(sequence name), i])``: deterministic
-    per (seed, sequence, frame), independent across frames.
+    ξ_i is drawn from ``numpy.random.default_rng([seed, crc32(sequence name), i])``: deterministic per
+    (seed, sequence, frame), independent across frames (the per-frame scale flicker that the scaled bundle
+    adjustment exists to absorb). The noise field is n = √(1−f)·n_slow(t) + √f·n_i: n_slow varies smoothly
+    with the frame time over ``noise_corr_time_s`` (key fields drawn from
+    ``[seed, crc32(name), 0x5EED, k]``), n_i is independent per frame, f = ``noise_frame_fraction``; each
+    has unit variance, so the per-frame error statistics (AbsRel) do not depend on the temporal model.
+    ``noise_corr_time_s=0`` gives fully independent frames (the harshest setting, an ablation row).
 
     Default level. Published zero-shot errors of UniDepth-class models outdoors are AbsRel ≈ 0.07–0.10
     (UniDepth: Piccinelli et al., "UniDepth: Universal Monocular Metric Depth Estimation", CVPR 2024;
@@ -188,6 +193,12 @@ class SimulatedMonocularConfig:
         scale_jitter: std of the per-frame log-scale error.
         noise_rel: std of the depth-proportional smooth noise.
         noise_corr_frac: correlation length of the noise as a fraction of the image width.
+        noise_corr_time_s: correlation time of the noise field (0 = independent every frame). A network
+            sees nearly the same image in consecutive frames, so its errors are mostly consistent from
+            frame to frame (that is why video-depth flicker is a *small* part of AbsRel); the field is
+            blended between independent key fields every ``noise_corr_time_s`` with weights
+            (cos, sin)(π/2 · phase), which keeps unit variance at every time.
+        noise_frame_fraction: share of the noise *variance* that is independent in every frame (flicker).
         edge_px: half-width of the smeared band at depth edges, pixels at 640 px image width (scaled with W).
         edge_mix: weight of the blurred depth inside the band (1 = fully smeared).
         edge_ratio: a pixel is on a depth edge when max/min depth over its 3×3 neighbourhood exceeds this.
@@ -204,6 +215,8 @@ class SimulatedMonocularConfig:
     scale_jitter: float = 0.03
     noise_rel: float = 0.08
     noise_corr_frac: float = 0.02
+    noise_corr_time_s: float = 1.0
+    noise_frame_fraction: float = 0.1
     edge_px: float = 3.0
     edge_mix: float = 1.0
     edge_ratio: float = 1.15
@@ -674,22 +687,50 @@ class SimulatedMonocularDepth(DepthBackend):
         return float((1 + sc.level * sc.scale_bias) * np.exp(sc.level * sc.scale_jitter * xi))
 
     def _predict(self, seq, i: int) -> np.ndarray:
-        return self.corrupt(self.source_depth(seq, i), self._rng(seq, i))
+        depth = self.source_depth(seq, i)
+        rng = self._rng(seq, i)
+        sc = self.conf.simulated
+        if sc.noise_corr_time_s <= 0 or sc.noise_frame_fraction >= 1:
+            return self.corrupt(depth, rng)
+        # temporally correlated field: blend of two key fields + the frame's own independent part
+        name_hash = zlib.crc32(str(getattr(seq, "name", "")).encode())
+        t_s = (int(seq.ts_us[i]) - int(seq.ts_us[0])) * 1e-6 / sc.noise_corr_time_s
+        k, phase = int(np.floor(t_s)), t_s - np.floor(t_s)
+        keys = [
+            self._unit_field(np.random.default_rng([int(sc.seed), name_hash, 0x5EED, kk]), depth.shape)
+            for kk in (k, k + 1)
+        ]
+        slow = np.cos(0.5 * np.pi * phase) * keys[0] + np.sin(0.5 * np.pi * phase) * keys[1]
+        f = float(np.clip(sc.noise_frame_fraction, 0.0, 1.0))
+        fast_rng = self._rng(seq, i)
+        fast_rng.standard_normal()  # ξ_i, drawn by corrupt() from its own copy
+        fast = self._unit_field(fast_rng, depth.shape)
+        return self.corrupt(depth, rng, field=np.sqrt(1 - f) * slow + np.sqrt(f) * fast)
 
-    def corrupt(self, depth_m: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Apply the error model to a depth map with the given generator (draw order: ξ, then n)."""
+    def _unit_field(self, rng: np.random.Generator, shape: tuple[int, int]) -> np.ndarray:
+        """A smooth unit-variance Gaussian field (white noise blurred with σ = noise_corr_frac·W)."""
+        h, w = shape
+        white = rng.standard_normal((h, w)).astype(np.float32)
+        sigma = max(self.conf.simulated.noise_corr_frac * w, 0.3)
+        field_ = cv2.GaussianBlur(white, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
+        return field_ / max(float(field_.std()), 1e-12)
+
+    def corrupt(
+        self, depth_m: np.ndarray, rng: np.random.Generator, field: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Apply the error model to a depth map with the given generator (draw order: ξ, then n).
+
+        ``field`` replaces the frame's own noise field n (the temporally correlated one of ``_predict``).
+        """
         sc = self.conf.simulated
         lam = float(sc.level)
         d = np.asarray(depth_m, dtype=np.float64)
         h, w = d.shape
         xi = rng.standard_normal()
-        white = rng.standard_normal((h, w)).astype(np.float32)
         if lam == 0:
             return d.astype(np.float32)
         valid = np.isfinite(d) & (d > 0)
-        sigma = max(sc.noise_corr_frac * w, 0.3)
-        field_ = cv2.GaussianBlur(white, (0, 0), sigma, borderType=cv2.BORDER_REFLECT)
-        field_ = field_ / max(float(field_.std()), 1e-12)  # unit variance whatever the blur
+        field_ = self._unit_field(rng, (h, w)) if field is None else field
         scale = (1 + lam * sc.scale_bias) * np.exp(lam * sc.scale_jitter * xi)
         out = d * scale * np.clip(1 + lam * sc.noise_rel * field_, 0.05, None)
         band = lam * sc.edge_px * w / 640.0
