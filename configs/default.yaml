@@ -21,6 +21,8 @@ sba:
 decision:
   lifting: per-observation         # each observation's own lifted point, de-rotated and scaled by the SBA
   frame: current                   # rotation-compensated relative motion
+  min_support: 2                   # frame TTC = 2nd-smallest track TTC (the minimum of many noisy TTCs is biased low)
+  velocity_confidence_k: 2.0       # TTC from the closing speed's 2-sigma lower bound (LS slope standard error)
   geometry:
     cpa_max_m: 3.0
     alarm_ttc_s: 1.0

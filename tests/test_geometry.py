@@ -152,3 +152,25 @@ def test_first_order_noise_matches_monte_carlo():
         rel = np.std(mc[np.isfinite(mc)]) / 3.0
         assert rel == pytest.approx(ttc_noise_first_order(3.0, 1.0, 0.005, window), rel=0.25)
     assert ttc_noise_first_order(3.0, 1.0, 0.01, 10) < ttc_noise_first_order(3.0, 1.0, 0.01, 5)
+
+
+def test_velocity_standard_error_matches_linregress():
+    from scipy import stats
+
+    from ttclab.geometry import least_squares_velocity, velocity_standard_error
+
+    rng = np.random.default_rng(3)
+    t = np.array([0.0, 0.04, 0.08, 0.13, 0.16])  # uneven timestamps
+    r = rng.normal(size=(4, 5, 3))
+    mask = np.ones((4, 5), bool)
+    mask[1, 2] = False  # one missing sample
+    mask[3, 2:] = False  # two samples only: no residual, NaN
+    v = least_squares_velocity(t, r, mask)
+    se = velocity_standard_error(t, r, v, mask)
+    for m in range(3):
+        keep = mask[m]
+        for axis in range(3):
+            fit = stats.linregress(t[keep], r[m, keep, axis])
+            assert v[m, axis] == pytest.approx(fit.slope, rel=1e-9)
+            assert se[m, axis] == pytest.approx(fit.stderr, rel=1e-9)
+    assert np.isnan(se[3]).all()

@@ -261,3 +261,41 @@ def test_trace_sequence_on_synthetic_wall_approach(make_scene):
     np.testing.assert_allclose(tr["refined"], tr["truth"], atol=0.04 * np.abs(tr["truth"][:, 2]).max())
     with pytest.raises(ValueError, match="not in the window"):
         track_trajectories(last, -5)
+
+
+def test_min_support_takes_the_kth_smallest_ttc():
+    c, R = forward(1.0)
+    z = c[-1, 2]
+    # three obstacles ahead at 1 m/s closing: TTC 0.5, 1.5 and 2.5 s
+    obstacles = np.array([[0.3, 0.0, z + 0.5], [0.2, 0.0, z + 1.5], [-0.4, 0.0, z + 2.5]])
+    win = make_window(obstacles, c, R)
+    for k, expected, track in ((1, 0.5, 0), (2, 1.5, 1), (3, 2.5, 2)):
+        d = ttc_for_window(win, DecisionConfig(use_sba=False, min_support=k))
+        assert d.min_ttc_s == pytest.approx(expected, abs=1e-6) and d.chosen_track_id == track
+        assert d.alarm == (expected < 1.0)
+        assert (d.status == Status.MIN_TTC).sum() == 1 and d.status[track] == Status.MIN_TTC
+    none = ttc_for_window(win, DecisionConfig(use_sba=False, min_support=4))  # only 3 approaching tracks
+    assert none.min_ttc_s == np.inf and not none.alarm and none.chosen_track_id == -1
+    with pytest.raises(ValueError, match="min_support"):
+        DecisionConfig(min_support=0)
+
+
+def test_velocity_confidence_bound_matches_linregress():
+    from scipy import stats
+
+    c, R = forward(1.0)
+    z = c[-1, 2]
+    clean = np.array([[0.3, 0.0, z + 0.8]])
+    win = make_window(clean, c, R, bg=False)
+    # a noise-free approach has zero residuals: the bound changes nothing
+    d0 = ttc_for_window(win, DecisionConfig(use_sba=False, velocity_confidence_k=2.0))
+    assert d0.min_ttc_s == pytest.approx(0.8, abs=1e-9)
+    # jitter the depth samples: TTC = z_now / (−slope − k·stderr), slope and stderr by scipy
+    jitter = np.array([0.0, 0.03, -0.02, 0.025, 0.0])
+    noisy = dataclasses.replace(win, points_cam=win.points_cam.copy())
+    noisy.points_cam[0, :, 2] += jitter
+    fit = stats.linregress(win.t_s, noisy.points_cam[0, :, 2])
+    for k in (0.0, 1.0, 2.0):
+        d = ttc_for_window(noisy, DecisionConfig(use_sba=False, velocity_confidence_k=k))
+        expected = noisy.points_cam[0, -1, 2] / (-fit.slope - k * fit.stderr)
+        assert d.ttc_s[0] == pytest.approx(expected, rel=1e-9)

@@ -34,6 +34,7 @@ __all__ = [
     "transform_points",
     "ttc_noise_first_order",
     "undistort_normalised",
+    "velocity_standard_error",
     "undistort_pixels",
 ]
 
@@ -401,3 +402,36 @@ def ttc_noise_first_order(
         return float("inf")
     sigma_v = sigma_rel * depth_m * np.sqrt(12.0 / (window * (window**2 - 1))) * fps
     return float(np.hypot(sigma_rel, sigma_v / speed_mps))
+
+
+def velocity_standard_error(
+    t_s: np.ndarray, r: np.ndarray, v: np.ndarray, mask: np.ndarray | None = None
+) -> np.ndarray:
+    """Standard error of the least-squares slope, per track and axis: σ̂ / √Sxx, σ̂² = RSS / (n − 2).
+
+    Args:
+        t_s: (N,) window timestamps in seconds.
+        r: (M, N, 3) relative positions.
+        v: (M, 3) slopes from :func:`least_squares_velocity` on the same samples.
+        mask: optional (M, N) bool, which samples each track has.
+
+    Returns:
+        (M, 3) standard errors in m/s; NaN for tracks with fewer than 3 samples (no residual left).
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    r = np.asarray(r, dtype=np.float64)
+    if mask is None:
+        mask = np.all(np.isfinite(r), axis=-1)
+    w = mask.astype(np.float64)
+    n = w.sum(axis=1)
+    t_mean = (w * t).sum(axis=1) / np.maximum(n, 1)
+    rz = np.where(mask[..., None], r, 0.0)
+    r_mean = rz.sum(axis=1) / np.maximum(n, 1)[:, None]
+    dt = (t[None, :] - t_mean[:, None]) * w
+    resid = (rz - r_mean[:, None, :] - v[:, None, :] * dt[..., None]) * w[..., None]
+    sxx = (dt**2).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma2 = (resid**2).sum(axis=1) / (n - 2)[:, None]
+        se = np.sqrt(sigma2 / sxx[:, None])
+    se[(n < 3) | (sxx <= 1e-18)] = np.nan
+    return se

@@ -55,7 +55,7 @@ from ttclab.features import FeatureConfig, Features, make_frontend, match_to_his
 from ttclab.ground import GroundConfig, fit_ground_plane, is_ground, lower_image_mask
 from ttclab.sba import SBAConfig, solve_window
 from ttclab.tracking import Status, TrackingConfig, TrackManager
-from ttclab.ttc import DecisionConfig, ttc_for_window
+from ttclab.ttc import DecisionConfig, select_frame_ttc, ttc_for_window
 
 __all__ = [
     "FRAME_COLUMNS",
@@ -195,7 +195,8 @@ class PipelineConfig:
         metric), the decision's default preset (per-observation lifting, rotation-compensated relative
         motion, robust BA) with hybrid lifting (BA inliers: static-landmark trajectories; measured on four
         synthetic scenes with simulated-monocular depth: 171 instead of 724 false positives at similar
-        recall).
+        recall), and a confident alarm (the 2nd-smallest track TTC, each with the 2σ lower bound of its
+        closing speed: ``DecisionConfig.min_support`` / ``velocity_confidence_k``).
         """
         from ttclab import ttc
 
@@ -211,7 +212,10 @@ class PipelineConfig:
                 features=FeatureConfig(match_lags=(1, 2)),
                 tracking=be.tracking,
                 sba=sba,
-                decision=dataclasses.replace(be.decision, sba=sba),
+                # chosen on the tuning scene only (forest seed 0, simulated-monocular depth): alarm on the
+                # 2nd-smallest TTC with the closing speed's 2σ lower bound — precision 0.16 -> 0.44,
+                # recall 1.00 -> 0.85 there (docs/reproduce_m3ed.md)
+                decision=dataclasses.replace(be.decision, sba=sba, velocity_confidence_k=2.0, min_support=2),
                 ground=GroundConfig(enabled=True, source="fit"),
                 match_filter=True,
                 hybrid_lifting=True,
@@ -674,27 +678,18 @@ def _decide(win, dconf, sba_res, ground_ids: np.ndarray, hybrid: bool = False):
     )
     if not static.has_estimate:
         return dec
-    return merge_decisions(static, dec, np.asarray(sba_res.inliers, bool), dconf.geometry)
+    return merge_decisions(static, dec, np.asarray(sba_res.inliers, bool), dconf.geometry, dconf.min_support)
 
 
-def merge_decisions(static, moving, use_static: np.ndarray, geometry):
+def merge_decisions(static, moving, use_static: np.ndarray, geometry, min_support: int = 1):
     """Per track, take ``static``'s TTC / CPA / status where ``use_static`` else ``moving``'s; then the frame
-    minimum, chosen track, primitive and alarm of the merged tracks (same window, same track order)."""
-    from ttclab.geometry import motion_primitive
-
+    TTC, chosen track, primitive and alarm of the merged tracks (same window, same track order)."""
     pick = np.asarray(use_static, bool)
     status = np.where(pick, static.status, moving.status).astype(np.int8)
     status[status == Status.MIN_TTC] = Status.TTC_VALID
     ttc_s = np.where(pick, static.ttc_s, moving.ttc_s)
     cpa = np.where(pick[:, None], static.cpa, moving.cpa)
-    usable = np.flatnonzero(status == Status.TTC_VALID)
-    if len(usable):
-        best = usable[np.argmin(ttc_s[usable])]
-        status[best] = Status.MIN_TTC
-        min_ttc, chosen = float(ttc_s[best]), int(moving.track_ids[best])
-        prim = motion_primitive(cpa[best], geometry.tie_cpa_m)
-    else:
-        min_ttc, chosen, prim = float("inf"), -1, np.full(2, np.nan)
+    min_ttc, chosen, prim = select_frame_ttc(status, ttc_s, cpa, moving.track_ids, geometry, min_support)
     return dataclasses.replace(
         moving,
         status=status,

@@ -36,6 +36,7 @@ from .geometry import (
     motion_primitive,
     relative_trajectories,
     time_to_collision,
+    velocity_standard_error,
 )
 from .sba import SBAConfig, SBAResult, solve_window
 from .tracking import Status, TrackFrame, TrackingConfig, TrackWindow
@@ -68,6 +69,14 @@ class DecisionConfig:
         use_ba_outliers: with per-observation lifting, tracks rejected by the robust BA still get a
             TTC (they did not shape the poses, but their own motion is real: moving obstacles); False
             marks them BA_OUTLIER and skips them. Static-landmark lifting always skips them.
+        min_support: the frame's TTC is the ``min_support``-th smallest track TTC (1 = the minimum, the
+            paper's rule). The minimum of a few hundred noisy per-track TTCs is biased low (an extreme
+            value), so one mis-tracked point raises an alarm; requiring k tracks at or below the frame
+            TTC trades a little recall on obstacles with fewer than k tracks for precision (ablation).
+        velocity_confidence_k: > 0 computes each TTC with the lower confidence bound of the closing speed,
+            −v_z − k·SE(v_z) (the least-squares slope's standard error from the window's residuals), so a
+            track whose approach is not distinguishable from its own jitter raises no alarm; 0 = the
+            paper's point estimate.
         sba: solver settings used when ``ttc_for_window`` has to run the BA itself.
     """
 
@@ -78,6 +87,8 @@ class DecisionConfig:
     min_samples: int = 2
     min_closing_mps: float = 1e-3
     use_ba_outliers: bool = True
+    min_support: int = 1
+    velocity_confidence_k: float = 0.0
     sba: SBAConfig = field(default_factory=SBAConfig)
 
     def __post_init__(self) -> None:
@@ -92,6 +103,8 @@ class DecisionConfig:
             )
         if self.min_samples < 2:
             raise ValueError(f"DecisionConfig.min_samples must be >= 2, got {self.min_samples}")
+        if self.min_support < 1:
+            raise ValueError(f"DecisionConfig.min_support must be >= 1, got {self.min_support}")
 
 
 @dataclass
@@ -162,6 +175,37 @@ def _empty_decision(
         reason=reason,
         sba=sba,
     )
+
+
+def select_frame_ttc(
+    status: np.ndarray,
+    ttc_s: np.ndarray,
+    cpa: np.ndarray,
+    track_ids: np.ndarray,
+    geometry: GeometryConfig,
+    min_support: int = 1,
+) -> tuple[float, int, np.ndarray]:
+    """The frame decision from per-track results: marks the chosen track MIN_TTC in ``status`` (in place).
+
+    Args:
+        status: (M,) per-track ``Status``; only TTC_VALID tracks compete.
+        ttc_s: (M,) per-track TTC.
+        cpa: (M, 3) per-track closest points of approach.
+        track_ids: (M,) track ids.
+        geometry: thresholds (the primitive's tie rule).
+        min_support: the frame TTC is the k-th smallest valid TTC (``DecisionConfig.min_support``).
+
+    Returns:
+        (frame TTC, chosen track id, primitive (2,)); (inf, -1, NaN) when fewer than ``min_support``
+        tracks are valid.
+    """
+    cand = np.flatnonzero(status == Status.TTC_VALID)
+    if len(cand) < min_support:
+        return float("inf"), -1, np.full(2, np.nan)
+    order = cand[np.argsort(ttc_s[cand], kind="stable")]
+    best = order[min_support - 1]
+    status[best] = Status.MIN_TTC
+    return float(ttc_s[best]), int(track_ids[best]), motion_primitive(cpa[best], geometry.tie_cpa_m)
 
 
 def ttc_for_window(
@@ -236,7 +280,13 @@ def ttc_for_window(
     status[usable & novel] = Status.TOO_SHORT
     usable &= ~novel
     cpa, _ = closest_point_of_approach(r_now, v)
-    ttc = time_to_collision(r_now, v)
+    if conf.velocity_confidence_k > 0:
+        se = velocity_standard_error(t_s, r, v, mask)
+        v_conf = v.copy()
+        v_conf[:, 2] += conf.velocity_confidence_k * np.nan_to_num(se[:, 2], nan=0.0)
+        ttc = time_to_collision(r_now, v_conf)
+    else:
+        ttc = time_to_collision(r_now, v)
     ttc[-v[:, 2] < conf.min_closing_mps] = np.inf  # round-off velocities of static points
     far = np.linalg.norm(cpa, axis=1) > geo.cpa_max_m
     beyond = r_now[:, 2] > geo.depth_cap_m
@@ -249,15 +299,7 @@ def ttc_for_window(
     ttc_out = np.where(novel, np.nan, ttc)
     if not np.any(~novel):
         return _empty_decision(window, "no track with a velocity estimate", status, sba)
-    if usable.any():
-        cand = np.flatnonzero(usable)
-        best = cand[np.argmin(ttc[cand])]
-        status[best] = Status.MIN_TTC
-        min_ttc = float(ttc[best])
-        chosen = int(window.track_ids[best])
-        prim = motion_primitive(cpa[best], geo.tie_cpa_m)
-    else:
-        min_ttc, chosen, prim = float("inf"), -1, np.full(2, np.nan)
+    min_ttc, chosen, prim = select_frame_ttc(status, ttc, cpa, window.track_ids, geo, conf.min_support)
     return FrameDecision(
         ts_us=int(window.ts_us[-1]),
         track_ids=window.track_ids.copy(),
