@@ -21,7 +21,7 @@ SOURCE = r'''
 # pipeline run per value on the evaluation scenes, scored with `ttclab.evaluate`): window length (asked
 # first: the paper's main recall lever), CPA threshold, depth cap, jump threshold, depth back-end and
 # simulated-monocular noise level, keypoint front-end, per-observation vs static-landmark lifting (and the
-# hybrid of both), SBA on/off. Precision, recall and action success per value, as plots and one table.
+# hybrid of both), SBA on/off, the confident alarm (k-th smallest TTC, closing-speed lower bound). Precision, recall and action success per value, as plots and one table.
 # The default settings are small so the notebook runs in CI (< 3 min); `full=True` runs the real study.
 
 # %% tags=["parameters"]
@@ -38,6 +38,8 @@ frontends = []  # e.g. ["orb", "sift", "xfeat-lighterglue"]
 liftings = []  # e.g. ["per-observation", "static-landmark"] (with hybrid_lifting of the base: see `hybrid`)
 hybrid = [False, True]
 sba_on_off = [True, False]
+min_supports = []  # frame TTC = k-th smallest track TTC, e.g. [1, 2, 3, 5]
+confidence_ks = [0.0, 2.0]  # closing-speed lower bound k·SE(v_z), e.g. [0.0, 1.0, 2.0, 3.0]
 frames = None  # frames per scene (None = all; the wall reaches TTC < 1 s only after ~4 s)
 jobs = 2
 
@@ -66,6 +68,8 @@ if full:
     noise_levels = noise_levels or [0.0, 0.25, 0.5, 1.0, 2.0]
     frontends = frontends or ["orb", "sift", "xfeat-lighterglue"]
     liftings = liftings or ["per-observation", "static-landmark"]
+    min_supports = min_supports or [1, 2, 3, 5]
+    confidence_ks = confidence_ks if len(confidence_ks) > 2 else [0.0, 1.0, 2.0, 3.0]
     frames = None
     presets = ("forest", "wall-approach", "crossing-pedestrian", "stand-still")
     specs = [(p, s) for p in presets for s in (1, 2)]
@@ -89,6 +93,8 @@ sweeps = [
     ("decision.lifting", liftings),
     ("hybrid_lifting", hybrid),
     ("decision.use_sba", sba_on_off),
+    ("decision.min_support", min_supports),
+    ("decision.velocity_confidence_k", confidence_ks),
 ]
 tables = []
 for param, values in sweeps:
