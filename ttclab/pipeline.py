@@ -54,7 +54,7 @@ from ttclab.depth import CacheConfig, DepthConfig, make_depth_backend
 from ttclab.features import FeatureConfig, Features, make_frontend, match_to_history
 from ttclab.ground import GroundConfig, fit_ground_plane, is_ground, lower_image_mask
 from ttclab.sba import SBAConfig, solve_window
-from ttclab.tracking import Status, TrackingConfig, TrackManager
+from ttclab.tracking import Status, TrackingConfig, TrackManager, sample_depth
 from ttclab.ttc import DecisionConfig, select_frame_ttc, ttc_for_window
 
 __all__ = [
@@ -361,41 +361,6 @@ def _atomic_pickle(path: Path, obj) -> None:
     with open(tmp, "wb") as f:
         pickle.dump(obj, f, protocol=pickle.HIGHEST_PROTOCOL)
     os.replace(tmp, path)
-
-
-def sample_depth(depth_m: np.ndarray, uv: np.ndarray, mode: str = "nearest") -> np.ndarray:
-    """Depth at keypoints from a dense map.
-
-    Args:
-        depth_m: (H, W) z-depth in metres, NaN = invalid.
-        uv: (N, 2) pixel coordinates (x, y), pixel centres at integers.
-        mode: ``"nearest"`` (the pixel the keypoint falls in) or ``"median3"`` (median of the valid
-            values of its 3×3 neighbourhood; no interpolation across depth edges either way).
-
-    Returns:
-        (N,) float64 depth, NaN outside the image or where invalid.
-    """
-    H, W = depth_m.shape
-    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    x = np.rint(uv[:, 0]).astype(np.int64)
-    y = np.rint(uv[:, 1]).astype(np.int64)
-    inside = (x >= 0) & (x < W) & (y >= 0) & (y < H)
-    out = np.full(len(uv), np.nan)
-    if mode == "nearest":
-        out[inside] = depth_m[y[inside], x[inside]]
-        return out
-    offs = np.array([(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
-    yy = np.clip(y[:, None] + offs[None, :, 0], 0, H - 1)
-    xx = np.clip(x[:, None] + offs[None, :, 1], 0, W - 1)
-    vals = depth_m[yy, xx].astype(np.float64)
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            med = np.nanmedian(vals, axis=1)
-    out[inside] = med[inside]
-    return out
 
 
 def filter_matches_motion(

@@ -160,6 +160,30 @@ def plot_sweep(df: pd.DataFrame, ax=None, title: str = ""):
     return ax
 
 
+def save_figure(fig, name: str, fig_dir: str | Path | None = None, show: bool = True) -> Path:
+    """Save a notebook figure as ``<repo>/figures/<name>`` (or ``fig_dir/<name>``), close it, show the PNG.
+
+    Args:
+        fig: the matplotlib figure.
+        name: file name, e.g. ``"00_cpa.png"`` (notebook number first).
+        fig_dir: target folder; default the repository's ``figures/``.
+        show: display the saved PNG (in a notebook) so what is shown is exactly what was written.
+    """
+    from ttclab.paths import REPO_ROOT
+
+    path = Path(fig_dir or REPO_ROOT / "figures") / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    if show:
+        try:
+            from IPython.display import Image, display
+        except ImportError:  # pragma: no cover - plain python
+            return path
+        display(Image(filename=str(path)))
+    return path
+
+
 def _savefig(fig, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()

@@ -24,6 +24,7 @@ not been seen for more than ``max_lag`` frames, because no later match can reach
 from __future__ import annotations
 
 import collections
+import warnings
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -38,7 +39,7 @@ __all__ = [
     "TrackManager",
     "TrackWindow",
     "TrackingConfig",
-    "sample_depth_nearest",
+    "sample_depth",
     "status_colours_rgb",
 ]
 
@@ -430,15 +431,17 @@ class TrackManager:
         )
 
 
-def sample_depth_nearest(depth_m: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Depth of the pixel each keypoint falls in (no interpolation across depth edges).
+def sample_depth(depth_m: np.ndarray, uv: np.ndarray, mode: str = "nearest") -> np.ndarray:
+    """Depth at keypoints from a dense map.
 
     Args:
-        depth_m: (H, W) z-depth map in metres (NaN = invalid).
+        depth_m: (H, W) z-depth in metres, NaN = invalid.
         uv: (N, 2) pixel coordinates (x, y), pixel centres at integers.
+        mode: ``"nearest"`` (the pixel the keypoint falls in) or ``"median3"`` (median of the valid
+            values of its 3×3 neighbourhood; no interpolation across depth edges either way).
 
     Returns:
-        (N,) depths, NaN outside the image or where invalid.
+        (N,) float64 depth, NaN outside the image or where invalid.
     """
     depth_m = np.asarray(depth_m)
     H, W = depth_m.shape
@@ -447,5 +450,15 @@ def sample_depth_nearest(depth_m: np.ndarray, uv: np.ndarray) -> np.ndarray:
     y = np.rint(uv[:, 1]).astype(np.int64)
     inside = (x >= 0) & (x < W) & (y >= 0) & (y < H)
     out = np.full(len(uv), np.nan)
-    out[inside] = depth_m[y[inside], x[inside]]
+    if mode == "nearest":
+        out[inside] = depth_m[y[inside], x[inside]]
+        return out
+    offs = np.array([(dy, dx) for dy in (-1, 0, 1) for dx in (-1, 0, 1)])
+    yy = np.clip(y[:, None] + offs[None, :, 0], 0, H - 1)
+    xx = np.clip(x[:, None] + offs[None, :, 1], 0, W - 1)
+    vals = depth_m[yy, xx].astype(np.float64)
+    with warnings.catch_warnings():  # all-NaN neighbourhoods give NaN, as documented
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(vals, axis=1)
+    out[inside] = med[inside]
     return out

@@ -410,7 +410,7 @@ def trace_sequence(
     import dataclasses as _dc
 
     from .features import FeatureConfig, make_frontend, match_to_history
-    from .tracking import TrackManager, sample_depth_nearest
+    from .tracking import TrackManager, sample_depth
 
     be = preset(backend) if isinstance(backend, str) else backend
     if depth_fn is None:
@@ -431,7 +431,7 @@ def trace_sequence(
         feats = fe.detect(seq.rgb(i))
         matches = match_to_history(fe, history, feats) if history else {}
         uv = np.asarray(feats.keypoints, np.float64)
-        d = sample_depth_nearest(depth_fn(i), uv)
+        d = sample_depth(depth_fn(i), uv)
         tf = tm.update(int(seq.ts_us[i]), uv, d, matches, seq.K, seq.dist)
         win = tm.window()
         use = be.decision.use_sba and win.n_tracks

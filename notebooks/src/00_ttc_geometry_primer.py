@@ -52,22 +52,10 @@ seed = 0""",
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from IPython.display import Image, display
 from scipy.spatial.transform import Rotation
 
 from ttclab import geometry as g
-from ttclab.paths import REPO_ROOT
-
-FIG = REPO_ROOT / "figures"
-FIG.mkdir(exist_ok=True)
-
-
-def save(fig, name):
-    path = FIG / name
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    display(Image(filename=str(path)))
-    return path""",
+from ttclab.report import save_figure as save""",
         [],
     ),
     (

@@ -59,26 +59,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from IPython.display import Image, display
 from matplotlib.lines import Line2D
 from scipy.spatial.transform import Rotation
 
 from ttclab import synthetic
 from ttclab.data import open_sequence
-from ttclab.paths import REPO_ROOT
 from ttclab.sba import compare_to_poses
 from ttclab.tracking import STATUS_COLOURS, Status
+from ttclab.report import save_figure as save
 from ttclab.ttc import trace_sequence, track_trajectories
 
-FIG = REPO_ROOT / "figures"
-FIG.mkdir(exist_ok=True)
-
-
-def save(fig, name):
-    path = FIG / name
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    display(Image(filename=str(path)))
 
 
 if sequence_path:
