@@ -27,7 +27,7 @@ SOURCE = r'''
 
 # %% tags=["parameters"]
 full = False  # True: every preset with seeds 1 and 2 at full length (minutes per scene on 2 cores)
-work_dir = None  # scenes, caches and runs; None = <tmp>/ttclab_nb05
+work_dir = None  # scenes, caches and runs; None = a fresh temporary folder
 depth = "simulated-monocular"  # the depth back-end of both configurations (sensor = oracle)
 frontend = "orb"
 tum_path = None  # None = the shipped TUM clip; "" = skip
@@ -49,7 +49,7 @@ from ttclab import evaluate, pipeline, report
 from ttclab.data import open_sequence
 from ttclab.paths import REPO_ROOT, tum_clip_dir
 
-work = Path(work_dir) if work_dir else Path(tempfile.gettempdir()) / "ttclab_nb05"
+work = Path(work_dir) if work_dir else Path(tempfile.mkdtemp(prefix="ttclab_nb05_"))
 fig_dir = REPO_ROOT / "figures"
 fig_dir.mkdir(exist_ok=True)
 if full:

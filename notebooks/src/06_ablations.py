@@ -26,7 +26,7 @@ SOURCE = r'''
 
 # %% tags=["parameters"]
 full = False
-work_dir = None  # None = <tmp>/ttclab_nb06
+work_dir = None  # None = a fresh temporary folder (give a folder to reuse finished runs)
 depth = "simulated-monocular"  # depth back-end of the base configuration
 windows = [3, 5, 8]  # full: 3..10
 cpa_values = []  # e.g. [1.0, 2.0, 3.0, 4.0]
@@ -56,7 +56,7 @@ import pandas as pd
 from ttclab import evaluate, pipeline, report
 from ttclab.paths import REPO_ROOT
 
-work = Path(work_dir) if work_dir else Path(tempfile.gettempdir()) / "ttclab_nb06"
+work = Path(work_dir) if work_dir else Path(tempfile.mkdtemp(prefix="ttclab_nb06_"))
 fig_dir = REPO_ROOT / "figures"
 fig_dir.mkdir(exist_ok=True)
 if full:
