@@ -160,6 +160,27 @@ def transform_points(T: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points[..., 0:1] * R[:, 0] + points[..., 1:2] * R[:, 1] + points[..., 2:3] * R[:, 2] + T[:3, 3]
 
 
+def _ls_moments(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None):
+    """Per-track centred samples of a masked least-squares line fit.
+
+    Returns:
+        w (M, N) sample weights (0/1), n (M,) sample counts, dt (M, N) centred times (0 where masked),
+        rc (M, N, 3) centred positions (0 where masked), sxx (M,) Σ dt².
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    r = np.asarray(r, dtype=np.float64)
+    if mask is None:
+        mask = np.all(np.isfinite(r), axis=-1)
+    w = mask.astype(np.float64)
+    n = w.sum(axis=1)
+    rz = np.where(mask[..., None], r, 0.0)
+    t_mean = (w * t).sum(axis=1) / np.maximum(n, 1)
+    r_mean = rz.sum(axis=1) / np.maximum(n, 1)[:, None]
+    dt = (t[None, :] - t_mean[:, None]) * w
+    rc = (rz - r_mean[:, None, :]) * w[..., None]
+    return w, n, dt, rc, (dt**2).sum(axis=1)
+
+
 def least_squares_velocity(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Slope of the ordinary least-squares line through (t_k, r_k), per track.
 
@@ -172,18 +193,8 @@ def least_squares_velocity(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | No
     Returns:
         (M, 3) velocities in m/s.
     """
-    t = np.asarray(t_s, dtype=np.float64)
-    r = np.asarray(r, dtype=np.float64)
-    if mask is None:
-        mask = np.all(np.isfinite(r), axis=-1)
-    w = mask.astype(np.float64)
-    n = w.sum(axis=1)
-    rz = np.where(mask[..., None], r, 0.0)
-    t_mean = (w * t).sum(axis=1) / np.maximum(n, 1)
-    dt = (t[None, :] - t_mean[:, None]) * w
-    r_mean = rz.sum(axis=1) / np.maximum(n, 1)[:, None]
-    sxx = (dt**2).sum(axis=1)
-    sxy = np.einsum("mn,mnc->mc", dt, rz - r_mean[:, None, :] * w[..., None])
+    w, n, dt, rc, sxx = _ls_moments(t_s, r, mask)
+    sxy = np.einsum("mn,mnc->mc", dt, rc)
     with np.errstate(invalid="ignore", divide="ignore"):
         v = sxy / sxx[:, None]
     v[(n < 2) | (sxx <= 1e-18)] = np.nan
@@ -418,18 +429,8 @@ def velocity_standard_error(
     Returns:
         (M, 3) standard errors in m/s; NaN for tracks with fewer than 3 samples (no residual left).
     """
-    t = np.asarray(t_s, dtype=np.float64)
-    r = np.asarray(r, dtype=np.float64)
-    if mask is None:
-        mask = np.all(np.isfinite(r), axis=-1)
-    w = mask.astype(np.float64)
-    n = w.sum(axis=1)
-    t_mean = (w * t).sum(axis=1) / np.maximum(n, 1)
-    rz = np.where(mask[..., None], r, 0.0)
-    r_mean = rz.sum(axis=1) / np.maximum(n, 1)[:, None]
-    dt = (t[None, :] - t_mean[:, None]) * w
-    resid = (rz - r_mean[:, None, :] - v[:, None, :] * dt[..., None]) * w[..., None]
-    sxx = (dt**2).sum(axis=1)
+    w, n, dt, rc, sxx = _ls_moments(t_s, r, mask)
+    resid = (rc - np.asarray(v, dtype=np.float64)[:, None, :] * dt[..., None]) * w[..., None]
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma2 = (resid**2).sum(axis=1) / (n - 2)[:, None]
         se = np.sqrt(sigma2 / sxx[:, None])
