@@ -693,6 +693,14 @@ def _solve_once(
     return dict(s=s, R=R, t=t, cert=cert, rank=r, iters=iters, Y=Y3), None
 
 
+def _prepare(points_cam, mask, weights, conf: SBAConfig):
+    """Checked inputs and the (M, W) observation weights (explicit ``weights`` or ``conf.weights``)."""
+    points_cam, mask = _check_inputs(points_cam, mask)
+    if weights is None:
+        return points_cam, mask, observation_weights(points_cam, mask, conf.weights)
+    return points_cam, mask, np.where(mask, np.asarray(weights, np.float64), 0.0)
+
+
 def solve_window(
     points_cam: np.ndarray,
     mask: np.ndarray | None = None,
@@ -713,13 +721,8 @@ def solve_window(
         NaN poses; this function never raises on such data.
     """
     conf = conf or SBAConfig()
-    points_cam, mask = _check_inputs(points_cam, mask)
+    points_cam, mask, w_all = _prepare(points_cam, mask, weights, conf)
     M, W, _ = points_cam.shape
-    w_all = (
-        observation_weights(points_cam, mask, conf.weights)
-        if weights is None
-        else np.where(mask, np.asarray(weights, np.float64), 0.0)
-    )
     if not np.all(np.isfinite(w_all)) or np.any(w_all < 0):
         return _no_estimate(W, M, "non-finite or negative observation weights (zero depth?)")
     usable = (w_all > 0).sum(axis=1) >= 2
@@ -797,13 +800,8 @@ def solve_window_local(
         ``SBAResult`` with ``method="local"`` and ``certificate=None``.
     """
     conf = conf or SBAConfig()
-    points_cam, mask = _check_inputs(points_cam, mask)
+    points_cam, mask, w_all = _prepare(points_cam, mask, weights, conf)
     M, W, _ = points_cam.shape
-    w_all = (
-        observation_weights(points_cam, mask, conf.weights)
-        if weights is None
-        else np.where(mask, np.asarray(weights, np.float64), 0.0)
-    )
     usable = (w_all > 0).sum(axis=1) >= 2
     idx = np.flatnonzero(usable)
     q, w = np.where(mask[..., None], points_cam, 0.0)[idx], w_all[idx]
