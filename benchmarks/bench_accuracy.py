@@ -68,6 +68,11 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
         "`default` with per-track Kalman filters for the tracks that follow their own motion",
     ),
     "default-no-lk": ("default", {"features.lk_continuation": False}, "`default` without LK continuation"),
+    "default-no-refinement": (
+        "default",
+        {"translation_refinement": False},
+        "`default` with the SBA's own camera centres (no translation refinement from the bearings)",
+    ),
     "paper": ("paper", {}, "ttclab `paper` preset (ORB)"),
 }
 DEFAULT_CONFIGS = ["default", "paper"]

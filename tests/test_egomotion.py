@@ -127,3 +127,25 @@ def test_tum_rpy_image_rotation_matches_mocap(rpy_seq):
     assert np.median(errs) < 1.0
     assert np.mean(errs <= EgomotionCheckConfig().max_disagreement_deg) >= 0.9
     assert np.mean(caught) >= 0.9
+
+
+def test_translation_parallax_of_a_near_wall_is_not_checked():
+    """A frontal wall 0.5 m away, camera moving 12 cm sideways without rotating: the homography
+    H = I + t nᵀ/d holds a large 'rotation', so the check would flag the correct (identity) BA rotation;
+    with the translation given, the parallax (14°) exceeds half the 6° limit and the frame is not checked."""
+    t = np.array([0.12, 0.0, 0.0])
+    rng = np.random.default_rng(1)
+    uv = rng.uniform([20, 20], [620, 460], (300, 2))
+    X_cur = np.c_[(uv - K[:2, 2]) / 500.0, np.ones(300)] * 0.5  # a plane at z = 0.5 m
+    uv_prev = project_points(X_cur + t, K)[0]
+    z = np.full(300, 0.5)
+    conf = EgomotionCheckConfig(max_disagreement_deg=6.0)
+    ok, d = check_rotation(uv_prev, uv, K, None, np.eye(3), conf, depth_m=z)
+    assert not ok and d["disagreement_deg"] > 6.0  # the false flag this guards against
+    ok, d = check_rotation(uv_prev, uv, K, None, np.eye(3), conf, depth_m=z, translation_m=0.12)
+    assert ok and not d["checked"] and "parallax" in d["reason"]
+    # a rotating camera with little translation is still checked (and a wrong BA rotation still flagged)
+    R = Rotation.from_rotvec([0.0, np.radians(8.0), 0.0]).as_matrix()
+    uv_prev, uv_cur, z = _two_views(R, np.array([0.002, 0, 0]), (1.0, 5.0))
+    ok, d = check_rotation(uv_prev, uv_cur, K, None, np.eye(3), conf, depth_m=z, translation_m=0.002)
+    assert not ok and d["checked"] and d["reason"] == "disagree"

@@ -27,6 +27,7 @@ from ttclab.depth import DepthConfig
 from ttclab.egomotion import EgomotionCheckConfig
 from ttclab.features import FeatureConfig
 from ttclab.presets import PRESETS, preset_dict
+from ttclab.reprojection import ReprojectionConfig
 from ttclab.runs import atomic_write_text
 from ttclab.sba import SBAConfig
 from ttclab.tracking import DEPTH_SAMPLE_MODES, TrackingConfig
@@ -70,6 +71,11 @@ class PipelineConfig:
             matches' homography implies (``ttclab.egomotion.check_rotation``); a disagreement makes the frame
             a defined "no estimate" (reason ``ego-motion-check``) instead of a decision on broken poses.
         egomotion: settings of that check.
+        translation_refinement: re-estimate the SBA's camera centres from the inlier tracks' bearings with
+            its rotations and landmarks held fixed (``ttclab.reprojection``): per-frame depth errors (a
+            monocular network's scale jitter, a depth frame taken at another time) then no longer move the
+            centres along the viewing direction. Off in the paper preset.
+        reprojection: settings of that refinement.
         ground_stride_px: pixel stride of the depth-map points fed to the ground-plane fit.
         cache_dir: folder for the depth cache (``ttclab.depth`` cache back-end) and the feature cache;
             None = no caching.
@@ -97,6 +103,8 @@ class PipelineConfig:
     depth_sample: str = "nearest"
     egomotion_check: bool = False
     egomotion: EgomotionCheckConfig = field(default_factory=EgomotionCheckConfig)
+    translation_refinement: bool = False
+    reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
     ground_stride_px: int = 4
     cache_dir: str | None = None
     cache_features: bool = True

@@ -57,6 +57,11 @@ class EgomotionCheckConfig:
         min_inlier_fraction: a RANSAC model with fewer inliers is not trusted ⇒ not checked.
         far_quantile: with depths, use the points at or beyond this depth quantile (0 = all points).
         min_far_points: ... but at least this many points (the farthest ones).
+        max_parallax_frac: with depths and the BA's translation between the two frames, the check is not
+            run when the translation parallax of the points used, |Δc| / median depth (radians), exceeds
+            this fraction of ``max_disagreement_deg``: the homography then mixes the translation into its
+            rotation (H = R + t nᵀ / d of a near surface) and a correct BA would be flagged (a wall or a
+            trunk filling the view at close range).
         seed: OpenCV's RNG seed before RANSAC (deterministic results).
     """
 
@@ -67,6 +72,7 @@ class EgomotionCheckConfig:
     min_inlier_fraction: float = 0.3
     far_quantile: float = 0.0
     min_far_points: int = 20
+    max_parallax_frac: float = 0.5
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -118,6 +124,7 @@ def check_rotation(
     R_sba_rel: np.ndarray,
     conf: EgomotionCheckConfig | None = None,
     depth_m: np.ndarray | None = None,
+    translation_m: float | None = None,
 ) -> tuple[bool, dict]:
     """Does the BA's rotation between two frames agree with the rotation the matches imply?
 
@@ -128,6 +135,8 @@ def check_rotation(
         R_sba_rel: (3, 3) the BA's rotation current camera → previous camera (module docstring).
         conf: settings.
         depth_m: optional (N,) depth of the points in the current frame: the homography uses the far ones.
+        translation_m: optional distance between the two camera centres (the BA's), in the depth's units:
+            with ``depth_m``, too much translation parallax means "not checked" (``max_parallax_frac``).
 
     Returns:
         (ok, detail): ok is False only when the check ran and the rotations disagree by more than
@@ -160,6 +169,11 @@ def check_rotation(
         idx = np.flatnonzero(ok)
     if len(idx) < conf.min_matches:
         return _not_checked(f"{len(idx)} matches < min_matches {conf.min_matches}", len(idx))
+    if depth_m is not None and translation_m is not None and np.isfinite(translation_m):
+        parallax_deg = float(np.degrees(translation_m / np.median(depth_m[idx])))
+        if parallax_deg > conf.max_parallax_frac * conf.max_disagreement_deg:
+            return _not_checked(f"translation parallax {parallax_deg:.1f}° > "
+                                f"{conf.max_parallax_frac} × max_disagreement_deg", len(idx))  # fmt: skip
     xp = undistort_normalised(uv_prev[idx], np.asarray(K, np.float64), dist)
     xc = undistort_normalised(uv_cur[idx], np.asarray(K, np.float64), dist)
     f = float(np.mean(np.asarray(K, np.float64)[[0, 1], [0, 1]]))

@@ -42,6 +42,7 @@ from ttclab.features import Features, make_frontend, match_to_history
 from ttclab.features.matching import filter_matches_motion
 from ttclab.geometry import lift_pixels
 from ttclab.obstacles import dense_candidates
+from ttclab.reprojection import refine_translations
 from ttclab.runs import (
     assemble,
     atomic_write_text,
@@ -262,6 +263,8 @@ class _Runner:
         t = time.perf_counter()
         if conf.decision.use_sba and win.n_tracks:
             sba_res = solve_window(win.points_cam, win.mask, conf.sba)
+            if conf.translation_refinement and sba_res.ok:  # centres from bearings, not per-frame depth
+                sba_res = refine_translations(sba_res, win.uv, win.mask, self.K, self.dist, conf.reprojection)
         ms["sba"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()
@@ -305,6 +308,7 @@ class _Runner:
             ok, _ = check_rotation(
                 win.uv[static, -2], win.uv[static, -1], self.K, self.dist, relative_rotation(sba_res.R),
                 conf.egomotion, depth_m=win.depth_m[static, -1],
+                translation_m=float(np.linalg.norm(sba_res.t[-1] - sba_res.t[-2])),
             )  # fmt: skip
             if not ok:  # the poses the decision rests on disagree with the image motion
                 dec = no_estimate(win, EGOMOTION_CHECK, dec.status, sba_res)

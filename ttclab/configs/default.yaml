@@ -15,6 +15,7 @@ depth_sample: edge-aware           # no depth for a keypoint on a depth disconti
 egomotion_check: true              # BA rotation vs the matches' homography rotation: a broken frame is "no estimate"
 egomotion:
   max_disagreement_deg: 6.0
+translation_refinement: true       # SBA camera centres re-estimated from the bearings (ttclab.reprojection)
 tracking:
   window: 5
   depth_cap_m: 20.0

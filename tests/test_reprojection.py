@@ -1,0 +1,81 @@
+"""``ttclab.reprojection``: camera centres from bearings with known rotations and landmarks (analytic
+windows: the truth is the generator's poses)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from ttclab.geometry import project_points
+from ttclab.reprojection import ReprojectionConfig, refine_translations, resect_translations
+from ttclab.sba import SBAConfig, solve_window
+
+K = np.array([[320.0, 0, 320], [0, 320.0, 200], [0, 0, 1]])
+
+
+def _walk(n_tracks=300, n_frames=5, seed=0):
+    """A camera walking forward 4 cm per frame with a small sway among static points 3–6 m ahead
+    (a narrow depth band: a forward shift and a depth scale look alike there)."""
+    rng = np.random.default_rng(seed)
+    P = np.c_[rng.uniform(-3, 3, n_tracks), rng.uniform(-1.5, 1.0, n_tracks), rng.uniform(3, 6, n_tracks)]
+    k = np.arange(n_frames)
+    c = np.c_[0.01 * np.sin(k), 0.005 * np.cos(2 * k), 0.04 * k]
+    R = Rotation.from_rotvec(np.c_[0.01 * np.sin(k), 0.02 * k, np.zeros(n_frames)]).as_matrix()
+    # frame 0 is the world (the BA's gauge)
+    c = (c - c[0]) @ R[0]
+    R = np.einsum("ba,kbc->kac", R[0], R)
+    pc = np.einsum("kba,mkb->mka", R, P[:, None, :] - c[None])  # R_kᵀ (p − c_k)
+    uv = np.stack([project_points(pc[:, j], K)[0] for j in range(n_frames)], axis=1)
+    return P, R, c, pc, uv
+
+
+def _rays(uv):
+    return (uv - K[:2, 2]) / K[0, 0]
+
+
+def test_exact_bearings_recover_the_centres_from_a_wrong_start():
+    P, R, c, _, uv = _walk()
+    c0 = c + np.array([0.0, 0.0, 0.03]) * np.arange(5)[:, None]  # forward errors of up to 12 cm
+    got, refined = resect_translations(_rays(uv), np.ones(uv.shape[:2], bool), P, R, c0, K[0, 0])
+    assert refined.all()
+    np.testing.assert_allclose(got, c, atol=1e-9)
+
+
+def test_per_frame_depth_offsets_no_longer_move_the_centres():
+    """Every depth of frame k off by δ_k (a depth frame taken ±20 ms away from the RGB frame at 0.36 m/s):
+    the SBA's centres move along the view; the bearings' centres move less than half as much."""
+    P, R, c, pc, uv = _walk()
+    delta = np.array([0.0, 0.007, -0.007, 0.006, -0.005])
+    q = pc * (1.0 + delta[None, :, None] / pc[..., 2:3])  # z + δ along each ray
+    mask = np.ones(uv.shape[:2], bool)
+    sba = solve_window(q, mask, SBAConfig(weights="inverse_depth_sq", scale_prior_lambda=1.0))  # `default`
+    assert sba.ok
+
+    def rel_err(t):
+        return np.abs((t - t[-1]) - (c - c[-1])).max()
+
+    before = rel_err(sba.t)
+    after = rel_err(refine_translations(sba, uv, mask, K).t)
+    assert before > 1.5e-3  # the depth offsets reach the BA centres (mm level)
+    assert after < 0.6 * before  # halved here (the BA rotations and landmarks keep part of the offsets)
+
+
+def test_too_few_points_keep_the_ba_centre_and_no_estimate_passes_through():
+    P, R, c, _, uv = _walk(n_tracks=40)
+    mask = np.ones(uv.shape[:2], bool)
+    mask[5:, 2] = False  # frame 2 keeps 5 observations < min_points 8
+    c0 = c + 0.02
+    got, refined = resect_translations(_rays(uv), mask, P, R, c0, K[0, 0], ReprojectionConfig(min_points=8))
+    assert not refined[2] and refined[[0, 1, 3, 4]].all()
+    np.testing.assert_array_equal(got[2], c0[2])
+    np.testing.assert_allclose(got[[0, 1, 3, 4]], c[[0, 1, 3, 4]], atol=1e-9)
+    bad = solve_window(np.full((3, 2, 3), np.nan), np.zeros((3, 2), bool), SBAConfig())
+    assert not bad.ok and refine_translations(bad, np.zeros((3, 2, 2)), np.zeros((3, 2), bool), K) is bad
+
+
+def test_config_is_validated():
+    with pytest.raises(ValueError, match="iterations"):
+        ReprojectionConfig(iterations=0)
+    with pytest.raises(ValueError, match="huber_px"):
+        ReprojectionConfig(huber_px=0.0)
