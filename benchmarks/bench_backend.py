@@ -3,14 +3,17 @@
 A synthetic stream (camera walking forward at 1 m/s with a gait-like yaw/pitch sway, static points in
 front, 1 % depth noise, 5 % of the tracks replaced every frame) feeds ``TrackManager.update`` with
 identity matches; every frame then runs ``window()``, ``solve_window`` and ``ttc_for_window`` exactly as
-the pipeline does. Prints the median (and 90th percentile) ms per stage and in total, single thread.
-Target: ≤ 2 ms per frame median at 500 tracks, window 5, one core.
+the pipeline does (with the preset's translation refinement, ``ttclab.reprojection``, inside the SBA stage
+and its optical expansion inside the decision stage). Prints the median (and 90th percentile) ms per stage
+and in total, single thread, for each preset: the presets run in the same process on the same stream, so
+their ratio does not depend on the machine's speed of the day. Target (issue 9): ≤ 3 ms per frame median
+at 500 tracks, window 5, one core, on the machine where the paper-like back-end took 2.3 ms.
 
-    python benchmarks/bench_backend.py [--tracks 500] [--window 5] [--frames 80] [--preset default]
-        [--out DIR]
+    python benchmarks/bench_backend.py [--tracks 500] [--window 5] [--frames 80]
+        [--presets default paper] [--out DIR]
 
-Writes benchmarks/results/bench_backend.json (per stage: ms over the steady-state frames, which are the
-repeats; the stream is seeded).
+Writes benchmarks/results/bench_backend.json (one row per preset; per stage: ms over the steady-state
+frames, which are the repeats; the stream is seeded).
 """
 
 from __future__ import annotations
@@ -58,23 +61,18 @@ def stream(n_tracks: int, n_frames: int, seed: int = 0, churn: float = 0.05, noi
         yield n * 40000, uv, depth, matches, K
 
 
-def main(argv: list[str] | None = None) -> int:
+def measure(preset: str, args) -> dict:
+    """Time every stage of one preset over the stream; print its table and return its result row."""
+    import dataclasses
+
     from ttclab.config import PipelineConfig
     from ttclab.decision import decide_frame
     from ttclab.expansion import optical_expansion
+    from ttclab.reprojection import refine_translations
     from ttclab.sba import solve_window
     from ttclab.tracking import TrackManager
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--tracks", type=int, default=500)
-    ap.add_argument("--window", type=int, default=5)
-    ap.add_argument("--frames", type=int, default=80)
-    ap.add_argument("--preset", default="default")
-    add_out_argument(ap)
-    args = ap.parse_args(argv)
-    import dataclasses
-
-    be = PipelineConfig.preset(args.preset)
+    be = PipelineConfig.preset(preset)
     tconf = dataclasses.replace(be.tracking, window=args.window, min_observations=None)
     tm = TrackManager(tconf)
     rows = []
@@ -86,6 +84,8 @@ def main(argv: list[str] | None = None) -> int:
         win = tm.window()
         t2 = time.perf_counter()
         res = solve_window(win.points_cam, win.mask, be.sba) if win.n_tracks else None
+        if be.translation_refinement and res is not None and res.ok:
+            res = refine_translations(res, win.uv, win.mask, K, None, be.reprojection)
         t3 = time.perf_counter()
         exp = None
         if be.decision.use_expansion and be.decision.alarm_rule == "obstacle" and win.n_tracks:
@@ -102,10 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0, cpu, win.n_tracks, ok))
         _ = dec
     a = np.array([r[:6] for r in rows]) * 1e3
-    print(f"machine: {platform.platform()} | os.cpu_count={os.cpu_count()} | "
-          f"python {platform.python_version()} | single thread | preset {args.preset}")  # fmt: skip
-    print("note: timings on a shared machine vary; the lead reruns benchmarks on an idle machine.\n")
-    print(f"tracks per frame {args.tracks}, window {args.window}, frames measured {len(rows)}, "
+    print(f"\npreset {preset}: tracks per frame {args.tracks}, window {args.window}, frames measured {len(rows)}, "
           f"median tracks in BA {int(np.median([r[6] for r in rows]))}, "
           f"certified {sum(r[7] for r in rows)}/{len(rows)}\n")  # fmt: skip
     print(f"{'stage':<16} {'median ms':>10} {'p90 ms':>8}")
@@ -113,10 +110,28 @@ def main(argv: list[str] | None = None) -> int:
     for i, name in enumerate(stages):
         print(f"{name:<16} {np.median(a[:, i]):>10.3f} {np.percentile(a[:, i], 90):>8.3f}")
     keys = ["track_update_ms", "window_ms", "sba_ms", "decision_ms", "total_ms", "total_cpu_ms"]
-    row = {"tracks": args.tracks, "window": args.window, "preset": args.preset, "threads": 1,
-           **{k: a[:, i].tolist() for i, k in enumerate(keys)},
-           "tracks_in_ba": [float(r[6]) for r in rows], "certified": [float(r[7]) for r in rows]}  # fmt: skip
-    write_results("bench_backend", [row], repeats=len(rows), out_dir=args.out,
+    return {"tracks": args.tracks, "window": args.window, "preset": preset, "threads": 1,
+            **{k: a[:, i].tolist() for i, k in enumerate(keys)},
+            "tracks_in_ba": [float(r[6]) for r in rows], "certified": [float(r[7]) for r in rows]}  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--tracks", type=int, default=500)
+    ap.add_argument("--window", type=int, default=5)
+    ap.add_argument("--frames", type=int, default=80)
+    ap.add_argument("--presets", nargs="+", default=["default", "paper"])
+    add_out_argument(ap)
+    args = ap.parse_args(argv)
+    print(f"machine: {platform.platform()} | os.cpu_count={os.cpu_count()} | "
+          f"python {platform.python_version()} | single thread")  # fmt: skip
+    print("note: timings on a shared machine vary; compare presets of the same run.")
+    rows = [measure(p, args) for p in args.presets]
+    if len(rows) > 1:
+        tot = {r["preset"]: float(np.median(r["total_ms"])) for r in rows}
+        base = rows[-1]["preset"]
+        print("\n" + ", ".join(f"{p} / {base}: {t / tot[base]:.2f}×" for p, t in tot.items() if p != base))
+    write_results("bench_backend", rows, repeats=len(rows[0]["total_ms"]), out_dir=args.out,
                   meta={"frames": args.frames, "seed": 0, "steady_state_from_frame": args.window + 2})
     return 0
 

@@ -45,6 +45,7 @@ velocity_estimators: list = []  # e.g. ["window", "filter"] (per-track Kalman); 
 dense_depth: list = []  # dense static-world depth candidates, e.g. [False, True]; empty: no sweep
 depth_samples: list = []  # e.g. ["nearest", "edge-aware"]; empty: no sweep
 egomotion_checks: list = []  # ego-motion rotation check, e.g. [False, True]; empty: no sweep
+translation_refinements: list = []  # SBA centres re-estimated from bearings, e.g. [False, True]; empty: no sweep
 frames: int = 0  # frames per scene; 0: all (the wall reaches TTC < 1 s only after ~4 s)
 jobs: int = 2  # parallel processes for scene synthesis and runs
 fig_dir: str = ""  # figure folder; empty: $TTCLAB_FIGURES_DIR, else the repository's figures/
@@ -85,6 +86,7 @@ if full:
     dense_depth = dense_depth or [False, True]
     depth_samples = depth_samples or ["nearest", "edge-aware"]
     egomotion_checks = egomotion_checks or [False, True]
+    translation_refinements = translation_refinements or [False, True]
     frames = 0
     specs = experiments.scene_specs("eval", seeds=(1, 2))  # scene sets: ttclab.experiments
 else:
@@ -120,6 +122,7 @@ sweeps = [
     ("decision.dense_depth", dense_depth),  # static-world TTC of every depth-grid pixel
     ("depth_sample", depth_samples),  # real rotation: depth edges ...
     ("egomotion_check", egomotion_checks),  # ... and the ego-motion sanity check
+    ("translation_refinement", translation_refinements),  # camera centres from bearings, not per-frame depth
 ]
 tables = []
 for param, values in sweeps:

@@ -362,12 +362,17 @@ def _sba_summary(doc: dict) -> str:
 
 
 def _backend_summary(doc: dict) -> str:
-    r = doc["rows"][0]
+    rows = {r["params"].get("preset", "default"): r for r in doc["rows"]}
+    r = rows.get("default", doc["rows"][0])
     p = r["params"]
-    return (
-        f"{sig(med(r, 'total_ms'))} ms median per frame ({p['tracks']} tracks, window {p['window']}, one "
-        f"thread; target 2 ms), SBA {sig(med(r, 'sba_ms'))} ms of it"
+    out = (
+        f"{sig(med(r, 'total_ms'))} ms median per frame for `{p.get('preset', 'default')}` ({p['tracks']} "
+        f"tracks, window {p['window']}, one thread; target 3 ms), SBA {sig(med(r, 'sba_ms'))} ms of it"
     )
+    if "paper" in rows and r is not rows["paper"]:
+        pp = rows["paper"]
+        out += f"; `paper` {sig(med(pp, 'total_ms'))} ms in the same run"
+    return out
 
 
 def _features_summary(doc: dict) -> str:

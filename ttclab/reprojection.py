@@ -81,31 +81,37 @@ def resect_translations(
     """
     conf = conf or ReprojectionConfig()
     M, W, _ = rays.shape
-    b = np.concatenate([np.nan_to_num(rays), np.ones((M, W, 1))], axis=2)  # (M, W, 3)
-    b /= np.linalg.norm(b, axis=2, keepdims=True)
+    R = np.asarray(R, np.float64)
     use = mask & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]
-    P = np.eye(3)[None, None] - b[..., :, None] * b[..., None, :]  # (M, W, 3, 3) ray-orthogonal projector
-    # the projector in world axes: R_k P R_kᵀ (the residual P R_kᵀ (p − c) has the same norm in world axes)
-    Pw = np.einsum("wab,mwbc,wdc->mwad", R, P, R)
+    # component-first layout (3, M, W): the per-observation arithmetic below is on contiguous rows
+    b = np.stack([np.nan_to_num(rays[..., 0]), np.nan_to_num(rays[..., 1]), np.ones((M, W))])
+    b /= np.sqrt(np.sum(b * b, axis=0))  # unit rays
     p = np.nan_to_num(landmarks)
+    pk = np.einsum("mb,wba->amw", p, R)  # R_kᵀ p_j: the landmarks in camera k's axes
+    bp = np.sum(b * pk, axis=0)
     c = np.asarray(c0, np.float64).copy()
     thr = conf.huber_px / focal_px
     refined = np.zeros(W, bool)
+    eye = np.eye(3)
+    # in camera k's axes (P = I − b̂b̂ᵀ, y = R_kᵀ(p − c_k)): Σ w P y = 0 ⇔ (R_k S_k R_kᵀ) c_k = R_k Σ w P R_kᵀ p
     for _ in range(conf.iterations):
-        d = p[:, None, :] - c[None]  # (M, W, 3)
-        z = np.einsum("mwa,wab->mwb", d, R)[..., 2]  # depth in camera k: (R_kᵀ d)_z
+        y = pk - np.einsum("wb,wba->aw", c, R)[:, None, :]  # (3, M, W)
+        z = y[2]
         ok = use & (z > 1e-3)
-        r = np.einsum("mwab,mwb->mwa", Pw, d)
-        ang = np.linalg.norm(r, axis=2) / np.where(ok, z, 1.0)
-        w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / np.where(ok, z, 1.0) ** 2, 0.0)
-        A = np.einsum("mw,mwab->wab", w, Pw)
-        rhs = np.einsum("mw,mwab,mb->wa", w, Pw, p)
-        n_ok = ok.sum(axis=0)
-        good = (n_ok >= conf.min_points) & (np.linalg.cond(A) < 1e8)
+        zs = np.where(ok, z, 1.0)
+        by = np.sum(b * y, axis=0)
+        ang = np.sqrt(np.maximum(np.sum(y * y, axis=0) - by * by, 0.0)) / zs
+        w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / (zs * zs), 0.0)
+        wb = w * b
+        S = w.sum(axis=0)[:, None, None] * eye - np.einsum("amw,bmw->wab", wb, b)
+        rhs = (np.sum(w * pk, axis=1) - np.sum(wb * bp, axis=1)).T  # (W, 3)
+        ev = np.linalg.eigvalsh(S)  # S is symmetric positive semi-definite; a flat one is degenerate
+        good = (ok.sum(axis=0) >= conf.min_points) & (ev[:, 0] > 1e-8 * np.maximum(ev[:, -1], 1e-300))
         if not good.any():
             break
         c_new = c.copy()
-        c_new[good] = np.linalg.solve(A[good], rhs[good][..., None])[..., 0]
+        ck = np.linalg.solve(S[good], rhs[good][..., None])[..., 0]  # R_kᵀ c_k
+        c_new[good] = np.einsum("wab,wb->wa", R[good], ck)
         c, refined = c_new, good
     seen = use.any(axis=1)
     depth_scale = float(np.median(np.linalg.norm(p[seen] - c0[-1], axis=1))) if seen.any() else 0.0
