@@ -102,8 +102,8 @@ def measure(preset: str, args) -> dict:
             rows.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0, cpu, win.n_tracks, ok))
         _ = dec
     a = np.array([r[:6] for r in rows]) * 1e3
-    print(f"\npreset {preset}: tracks per frame {args.tracks}, window {args.window}, frames measured {len(rows)}, "
-          f"median tracks in BA {int(np.median([r[6] for r in rows]))}, "
+    print(f"\npreset {preset}: tracks per frame {args.tracks}, window {args.window}, "
+          f"frames measured {len(rows)}, median tracks in BA {int(np.median([r[6] for r in rows]))}, "
           f"certified {sum(r[7] for r in rows)}/{len(rows)}\n")  # fmt: skip
     print(f"{'stage':<16} {'median ms':>10} {'p90 ms':>8}")
     stages = ["track update", "window", "sba", "ttc decision", "total", "total (CPU time)"]
@@ -112,7 +112,8 @@ def measure(preset: str, args) -> dict:
     keys = ["track_update_ms", "window_ms", "sba_ms", "decision_ms", "total_ms", "total_cpu_ms"]
     return {"tracks": args.tracks, "window": args.window, "preset": preset, "threads": 1,
             **{k: a[:, i].tolist() for i, k in enumerate(keys)},
-            "tracks_in_ba": [float(r[6]) for r in rows], "certified": [float(r[7]) for r in rows]}  # fmt: skip
+            "tracks_in_ba": [float(r[6]) for r in rows],
+            "certified": [float(r[7]) for r in rows]}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

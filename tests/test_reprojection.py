@@ -8,7 +8,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from ttclab.geometry import project_points
-from ttclab.reprojection import ReprojectionConfig, refine_translations, resect_translations
+from ttclab.reprojection import (
+    ReprojectionConfig,
+    fuse_centres,
+    path_roughness,
+    refine_translations,
+    resect_translations,
+)
 from ttclab.sba import SBAConfig, solve_window
 
 K = np.array([[320.0, 0, 320], [0, 320.0, 200], [0, 0, 1]])
@@ -56,7 +62,7 @@ def test_per_frame_depth_offsets_no_longer_move_the_centres():
         return np.abs((t - t[-1]) - (c - c[-1])).max()
 
     before = rel_err(sba.t)
-    after = rel_err(refine_translations(sba, uv, mask, K).t)
+    after = rel_err(refine_translations(sba, uv, mask, K, conf=ReprojectionConfig(fuse=False)).t)
     assert before > 1.5e-3  # the depth offsets reach the BA centres (mm level)
     assert after < 0.6 * before  # halved here (the BA rotations and landmarks keep part of the offsets)
 
@@ -79,3 +85,20 @@ def test_config_is_validated():
         ReprojectionConfig(iterations=0)
     with pytest.raises(ValueError, match="huber_px"):
         ReprojectionConfig(huber_px=0.0)
+
+
+def test_fusion_keeps_the_smoother_path():
+    """A straight path has roughness 0 and wins outright; equal roughness gives the midpoint."""
+    k = np.arange(5.0)[:, None]
+    line = np.c_[0.01 * k, 0 * k, 0.04 * k]
+    wobble = line + np.array([[0, 0, 0.003], [0, 0, -0.003], [0, 0, 0.003], [0, 0, -0.003], [0, 0, 0.003]])
+    assert path_roughness(line) == pytest.approx(0.0, abs=1e-18)
+    # independently: the residuals of numpy's straight-line fit
+    z = wobble[:, 2]
+    res = z - np.polyval(np.polyfit(np.arange(5.0), z, 1), np.arange(5.0))
+    assert path_roughness(wobble) == pytest.approx(np.sum(res**2) / 3)
+    np.testing.assert_allclose(fuse_centres(line, wobble), line, atol=1e-12)  # smooth depth path: kept
+    np.testing.assert_allclose(fuse_centres(wobble, line), line, atol=1e-12)  # smooth bearings: taken
+    other = line - (wobble - line)
+    # equal roughness: the midpoint
+    np.testing.assert_allclose(fuse_centres(wobble, other), line, atol=1e-15)

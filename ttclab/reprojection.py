@@ -28,7 +28,13 @@ import numpy as np
 from ttclab.geometry import undistort_normalised
 from ttclab.sba import SBAResult
 
-__all__ = ["ReprojectionConfig", "refine_translations", "resect_translations"]
+__all__ = [
+    "ReprojectionConfig",
+    "fuse_centres",
+    "path_roughness",
+    "refine_translations",
+    "resect_translations",
+]
 
 
 @dataclass(frozen=True)
@@ -41,12 +47,15 @@ class ReprojectionConfig:
         min_points: a frame with fewer usable observations keeps the BA's translation.
         max_shift_rel: a refined centre that moves more than this fraction of the median landmark depth
             from the BA's is not trusted (the BA's is kept): a guard against a degenerate configuration.
+        fuse: blend the bearings' centres with the SBA's by their path roughness (:func:`fuse_centres`);
+            False: the bearings' centres replace the SBA's.
     """
 
     iterations: int = 3
     huber_px: float = 2.0
     min_points: int = 8
     max_shift_rel: float = 0.2
+    fuse: bool = True
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.min_points < 3:
@@ -138,10 +147,12 @@ def refine_translations(
         conf: settings.
 
     Returns:
-        a copy of ``sba`` with ``t`` replaced (frames that could not be refined keep the BA's centre).
+        a copy of ``sba`` with ``t`` replaced by the bearings' centres, blended with the SBA's by their
+        roughness when ``conf.fuse`` (frames that could not be refined keep the BA's centre).
     """
     if not sba.ok:
         return sba
+    conf = conf or ReprojectionConfig()
     M, W, _ = uv.shape
     flat = np.asarray(uv, np.float64).reshape(-1, 2)
     ok = np.isfinite(flat).all(axis=1)
@@ -150,4 +161,33 @@ def refine_translations(
         rays[ok] = undistort_normalised(flat[ok], K, dist)
     use = np.asarray(mask, bool) & np.asarray(sba.inliers, bool)[:, None]
     c, _ = resect_translations(rays.reshape(M, W, 2), use, sba.landmarks, sba.R, sba.t, float(K[0, 0]), conf)
+    if conf.fuse:
+        c = fuse_centres(sba.t, c)
     return replace(sba, t=c)
+
+
+def path_roughness(centres: np.ndarray) -> float:
+    """Mean squared deviation (m²) of a window's camera centres from their least-squares straight line."""
+    c = np.asarray(centres, np.float64)
+    W = len(c)
+    if W < 3:
+        return float("nan")
+    k = np.arange(W, dtype=np.float64) - (W - 1) / 2.0
+    cc = c - c.mean(axis=0)
+    slope = k @ cc / float(k @ k)
+    return float(np.sum((cc - np.outer(k, slope)) ** 2) / (W - 2))
+
+
+def fuse_centres(c_depth: np.ndarray, c_bearing: np.ndarray) -> np.ndarray:
+    """Blend the SBA's (depth) and the bearings' camera centres by the inverse of their roughness.
+
+    Over a window of a few tens of milliseconds the camera moves on a nearly straight line, so a
+    sequence's scatter about its line measures that estimate's per-frame noise: exact depth gives a smooth
+    SBA path (the SBA's centres are kept), a jittering depth scale a rough one (the bearings take over),
+    and keypoint noise at low resolution a rough bearing path. c = c_d + α (c_b − c_d), α = r_d / (r_d + r_b).
+    """
+    rd, rb = path_roughness(c_depth), path_roughness(c_bearing)
+    if not (np.isfinite(rd) and np.isfinite(rb)) or rd + rb <= 0:
+        return np.asarray(c_bearing, np.float64)
+    alpha = rd / (rd + rb)
+    return np.asarray(c_depth, np.float64) + alpha * (np.asarray(c_bearing) - np.asarray(c_depth))
