@@ -58,7 +58,8 @@ class EgomotionCheckConfig:
         far_quantile: with depths, use the points at or beyond this depth quantile (0 = all points).
         min_far_points: ... but at least this many points (the farthest ones).
         max_parallax_frac: with depths and the BA's translation between the two frames, the check is not
-            run when the translation parallax of the points used, |Δc| / median depth (radians), exceeds
+            run when the translation parallax of the points used, |Δc| / (10th percentile of their depths)
+            (radians), exceeds
             this fraction of ``max_disagreement_deg``: the homography then mixes the translation into its
             rotation (H = R + t nᵀ / d of a near surface) and a correct BA would be flagged (a wall or a
             trunk filling the view at close range).
@@ -170,7 +171,8 @@ def check_rotation(
     if len(idx) < conf.min_matches:
         return _not_checked(f"{len(idx)} matches < min_matches {conf.min_matches}", len(idx))
     if depth_m is not None and translation_m is not None and np.isfinite(translation_m):
-        parallax_deg = float(np.degrees(translation_m / np.median(depth_m[idx])))
+        # the nearest points bend the homography most: their parallax decides (10th depth percentile)
+        parallax_deg = float(np.degrees(translation_m / np.quantile(depth_m[idx], 0.1)))
         if parallax_deg > conf.max_parallax_frac * conf.max_disagreement_deg:
             return _not_checked(f"translation parallax {parallax_deg:.1f}° > "
                                 f"{conf.max_parallax_frac} × max_disagreement_deg", len(idx))  # fmt: skip
