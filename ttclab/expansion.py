@@ -79,6 +79,35 @@ class ExpansionResult:
     n_members: np.ndarray
 
 
+def _derotated_planes(
+    uv: np.ndarray, R: np.ndarray | None, K: np.ndarray, dist: np.ndarray | None
+) -> np.ndarray:
+    """:func:`derotate_observations` as coordinate planes (2, W, M), tracks contiguous (the group sums)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    M, W, _ = uv.shape
+    ok = np.isfinite(uv).all(axis=2).T  # (W, M)
+    if dist is None or not np.any(np.asarray(dist)):
+        x = (uv[..., 0].T - K[0, 2]) / K[0, 0]
+        y = (uv[..., 1].T - K[1, 2]) / K[1, 1]
+    else:
+        xy = np.full((W, M, 2), np.nan)
+        if ok.any():
+            xy[ok] = undistort_normalised(uv.transpose(1, 0, 2)[ok], K, dist)
+        x, y = xy[..., 0], xy[..., 1]
+    x[~ok] = np.nan
+    y[~ok] = np.nan
+    if R is None:
+        return np.stack([x, y])
+    R = np.asarray(R, dtype=np.float64)
+    A = (R[-1].T[None] @ R)[:, :, :, None]  # (W, 3, 3, 1): camera k -> current camera axes
+    # A (x, y, 1)ᵀ per row (this summation order reproduces the earlier einsum to the bit)
+    rx, ry, rz = (A[:, i, 0] * x + A[:, i, 2] + A[:, i, 1] * y for i in range(3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.stack([rx / rz, ry / rz])
+    out[:, ~(rz > 1e-6)] = np.nan
+    return out
+
+
 def derotate_observations(
     uv: np.ndarray, R: np.ndarray | None, K: np.ndarray, dist: np.ndarray | None = None
 ) -> np.ndarray:
@@ -94,21 +123,7 @@ def derotate_observations(
     Returns:
         (M, W, 2) normalised coordinates of the rays R_nᵀ R_k K⁻¹[u v 1]ᵀ (NaN where missing or behind).
     """
-    M, W, _ = uv.shape
-    flat = uv.reshape(-1, 2)
-    ok = np.isfinite(flat).all(axis=1)
-    xy = np.full_like(flat, np.nan, dtype=np.float64)
-    if ok.any():
-        xy[ok] = undistort_normalised(flat[ok], K, dist)
-    rays = np.concatenate([xy, np.ones((len(xy), 1))], axis=1).reshape(M, W, 3)
-    if R is not None:
-        R = np.asarray(R, dtype=np.float64)
-        A = R[-1].T[None] @ R  # (W, 3, 3): camera k -> current camera axes
-        rays = np.einsum("wij,mwj->mwi", A, rays)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = rays[..., :2] / rays[..., 2:3]
-    out[~(rays[..., 2] > 1e-6)] = np.nan
-    return out
+    return np.ascontiguousarray(_derotated_planes(uv, R, K, dist).transpose(2, 1, 0))
 
 
 def optical_expansion(
@@ -142,15 +157,15 @@ def optical_expansion(
     if M < conf.min_members or W < 2:
         return ExpansionResult(nan, nan.copy(), np.zeros(M, np.int64))
     f = float(K[0, 0])
-    x = derotate_observations(uv, R, K, dist)  # (M, W, 2) normalised
-    now = x[:, -1]
-    have_now = np.isfinite(now).all(axis=1)
-    idx_now = np.flatnonzero(have_now)
+    X = _derotated_planes(uv, R, K, dist)  # (2, W, M) normalised
+    now = X[:, -1]  # (2, M)
+    idx_now = np.flatnonzero(np.isfinite(now).all(axis=0))
     if len(idx_now) < conf.min_members:
         return ExpansionResult(nan, nan.copy(), np.zeros(M, np.int64))
     k = min(conf.neighbours + 1, len(idx_now))
-    tree = cKDTree(now[idx_now])
-    dist_nb, nb = tree.query(now[idx_now], k=k)
+    p_now = now[:, idx_now]  # (2, m)
+    tree = cKDTree(p_now.T)
+    dist_nb, nb = tree.query(p_now.T, k=k)
     nb = idx_now[nb]  # (m, k) track indices, first = the track itself
     radius = conf.radius_frac * image_width / f
     member = dist_nb <= radius
@@ -159,23 +174,26 @@ def optical_expansion(
         rel = np.abs(d[nb] - d[nb[:, :1]]) / d[nb[:, :1]]
     member &= ~(rel > conf.max_depth_ratio)  # unknown depth: no depth test
     member[:, 0] = True
-    # positions relative to the track's current one (small numbers: the sums below do not cancel badly)
-    G = x[nb] - now[idx_now][:, None, None, :]  # (m, k, W, 2)
-    Gn = G[:, :, -1, :]  # (m, k, 2) current positions of the group
-    valid = member[:, :, None] & np.isfinite(G).all(axis=3) & np.isfinite(Gn).all(axis=2)[:, :, None]
-    V = valid.astype(np.float64)
-    Gk = np.nan_to_num(G) * V[..., None]
-    Gn0 = np.nan_to_num(Gn)
-    cnt = valid.sum(axis=1)  # (m, W) members present at frame k and now
-    Sk = Gk.sum(axis=1)  # (m, W, 2)
-    Sn = np.einsum("mkw,mkc->mwc", V, Gn0)
-    Skk = (Gk * Gk).sum(axis=(1, 3))
-    Snk = np.einsum("mkwc,mkc->mw", Gk, Gn0)
+    # The group sums run over the k members: with the layout (coordinate, frame, member, track) each is a
+    # sum of k contiguous slices. Positions are relative to the track's current one (small numbers: the
+    # sums below do not cancel badly).
+    G = np.take(X, nb.T, axis=2) - p_now[:, None, None, :]  # (2, W, k, m), C order
+    Gn = G[:, -1]  # (2, k, m) current positions of the group
+    finite = np.isfinite(G[0]) & np.isfinite(G[1])
+    valid = member.T[None] & finite & finite[-1][None]  # (W, k, m) members present at frame k and now
+    Gk = np.where(valid, G, 0.0)
+    cnt = valid.sum(axis=1)  # (W, m)
+    Sk = Gk.sum(axis=2)  # (2, W, m)
+    Sn = (Gn[:, None] * valid).sum(axis=2)  # (Gn is finite: every neighbour is seen now)
+    Skk = (Gk[0] * Gk[0] + Gk[1] * Gk[1]).sum(axis=1)
+    Snk = (Gk[0] * Gn[0] + Gk[1] * Gn[1]).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         # centred sums (same members at both ends): Σ a_k·a_k and Σ a_n·a_k
-        sxx = Skk - (Sk * Sk).sum(axis=2) / cnt
-        s = (Snk - (Sn * Sk).sum(axis=2) / cnt) / sxx  # size_now / size_k
+        sxx = Skk - (Sk[0] * Sk[0] + Sk[1] * Sk[1]) / cnt
+        s = (Snk - (Sn[0] * Sk[0] + Sn[1] * Sk[1]) / cnt) / sxx  # size_now / size_k
         spread_px = np.sqrt(np.maximum(sxx, 0.0) / cnt) * f
+    # the line fit over the frames, per track: (m, W) (the sums over W keep the track-major order)
+    cnt, sxx, s, spread_px = cnt.T, sxx.T, s.T, spread_px.T
     use = (cnt >= conf.min_members) & (spread_px >= conf.min_spread_px) & np.isfinite(s)
     use[:, -1] = False  # the current frame is the reference (s = 1, x = 0)
     xk = np.broadcast_to(-np.asarray(t_s, dtype=np.float64), s.shape)
