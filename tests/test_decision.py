@@ -306,3 +306,87 @@ def test_velocity_confidence_bound_matches_linregress():
         d = ttc_for_window(noisy, DecisionConfig(use_sba=False, velocity_confidence_k=k))
         expected = noisy.points_cam[0, -1, 2] / (-fit.slope - k * fit.stderr)
         assert d.ttc_s[0] == pytest.approx(expected, rel=1e-9)
+
+
+def _merged_two_pass(win, conf, sba, exclude):
+    """The hybrid lifting as two passes merged per track (how ``decide_frame`` used to compute it)."""
+    from ttclab.decision import merge_decisions
+
+    dec = ttc_for_window(win, conf, sba, exclude=exclude)
+    if not dec.has_estimate:
+        return dec
+    static = ttc_for_window(win, dataclasses.replace(conf, lifting="static-landmark"), sba, exclude=exclude)
+    if not static.has_estimate:
+        return dec
+    return merge_decisions(static, dec, sba.inliers, conf.geometry, conf.min_support)
+
+
+def _hybrid_scene(seed, n_frames=W, holes=0.0):
+    """A walking camera (yaw sway, 1 % depth noise) among static points and 8 fast pedestrian points."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n_frames) * DT_US * 1e-6
+    c = np.stack([np.zeros(n_frames), np.zeros(n_frames), 1.0 * t], 1)
+    R = Rotation.from_rotvec(np.stack([np.zeros(n_frames), 0.2 * np.sin(3 * t), np.zeros(n_frames)], 1))
+    ped = np.array([0.3, 0.0, 3.0]) + np.array([2.0, 0.0, -4.0]) * (t - t[-1])[:, None]
+    ped = ped[None] + rng.normal(0, 0.2, (8, 1, 3))
+    static = np.stack([rng.uniform(-4, 4, 60), rng.uniform(-1, 1.2, 60), rng.uniform(2, 12, 60)], 1)
+    win = make_window(np.concatenate([ped, np.repeat(static[:, None], n_frames, 1)]), c, R.as_matrix())
+    q = win.points_cam * (1 + 0.01 * rng.standard_normal(win.points_cam.shape[:2]))[..., None]
+    mask = win.mask & (rng.random(win.mask.shape) >= holes)
+    return dataclasses.replace(win, points_cam=q, depth_m=q[..., 2].copy(), mask=mask)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize(
+    "change",
+    [{}, {"frame": "camera"}, {"use_ba_outliers": False}, {"min_samples": 4}, {"velocity_confidence_k": 1.0},
+     {"holes": 0.3}, {"ground": True}, {"no_outliers": True}, {"all_outliers": True}],
+)  # fmt: skip
+def test_hybrid_one_pass_equals_two_pass_merge(seed, change):
+    """decide_frame's hybrid lifting (one pass over per-track trajectories) gives exactly the per-track
+    results and frame decision of the static-landmark and per-observation passes merged per track."""
+    from ttclab.decision import hybrid_ttc_for_window
+    from ttclab.sba import solve_window
+
+    change = dict(change)
+    win = _hybrid_scene(seed, holes=change.pop("holes", 0.0))
+    sba = solve_window(win.points_cam, win.mask, PipelineConfig.preset("default").sba)
+    assert sba.ok
+    if change.pop("no_outliers", False):
+        sba = dataclasses.replace(sba, inliers=np.ones_like(sba.inliers))
+    if change.pop("all_outliers", False):
+        sba = dataclasses.replace(sba, inliers=np.zeros_like(sba.inliers))
+    exclude = None
+    if change.pop("ground", False):
+        exclude = np.random.default_rng(seed).random(win.n_tracks) < 0.2
+    conf = dataclasses.replace(PipelineConfig.preset("default").decision, alarm_rule="kth", **change)
+    one, two = hybrid_ttc_for_window(win, conf, sba, exclude), _merged_two_pass(win, conf, sba, exclude)
+    assert one.has_estimate and two.has_estimate
+    for f in ("status", "ttc_s", "cpa", "velocity", "position", "velocity_se", "ba_outlier", "primitive"):
+        np.testing.assert_array_equal(getattr(one, f), getattr(two, f), err_msg=f)
+    assert (one.min_ttc_s, one.chosen_track_id, one.alarm) == (two.min_ttc_s, two.chosen_track_id, two.alarm)
+    if 0 < sba.inliers.sum() < win.n_tracks:  # the scene really mixes the two liftings
+        assert not np.array_equal(one.velocity, ttc_for_window(win, conf, sba, exclude=exclude).velocity)
+
+
+def test_hybrid_one_pass_without_an_estimate_in_one_lifting():
+    """Where one of the two passes has no estimate, the one-pass hybrid decides as decide_frame always did:
+    no static-landmark estimate -> the per-observation pass alone; no per-observation estimate -> none."""
+    from ttclab.decision import hybrid_ttc_for_window
+    from ttclab.sba import solve_window
+
+    win = _hybrid_scene(0)
+    conf = dataclasses.replace(PipelineConfig.preset("default").decision, alarm_rule="kth")
+    sba = solve_window(win.points_cam, win.mask, PipelineConfig.preset("default").sba)
+    # the inliers' landmarks are lost: only the per-observation pass (outliers and inliers) has velocities
+    lost = dataclasses.replace(sba, landmarks=np.where(sba.inliers[:, None], np.nan, sba.landmarks))
+    one, own = hybrid_ttc_for_window(win, conf, lost), ttc_for_window(win, conf, lost)
+    np.testing.assert_array_equal(one.velocity, own.velocity)
+    np.testing.assert_array_equal(one.status, own.status)
+    # every observation of the first two frames lost to the per-observation lifting, no usable outlier
+    q = win.points_cam.copy()
+    q[:, :3] = np.nan
+    broken = dataclasses.replace(win, points_cam=q)
+    all_in = dataclasses.replace(sba, inliers=np.ones_like(sba.inliers))
+    none = hybrid_ttc_for_window(broken, dataclasses.replace(conf, min_samples=3), all_in)
+    assert not none.has_estimate and none.reason == "no track with a velocity estimate"

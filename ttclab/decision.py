@@ -20,6 +20,9 @@ Statuses per track: BA_OUTLIER (rejected by the robust BA and therefore skipped:
 lifting, or ``use_ba_outliers=False``), GROUND (excluded by a caller's mask, e.g.
 ``ttclab.traversable``), TOO_SHORT (fewer than ``min_samples`` valid samples or no time spread), NO_RISK
 (|CPA| > cpa_max_m), RECEDING (not approaching, TTC = ∞), TTC_VALID and MIN_TTC (the chosen one).
+
+Size: one decision chain (per-track motion and status, the hybrid lifting in one pass, the two frame rules)
+that shares its statuses and intermediate arrays.
 """
 
 from __future__ import annotations
@@ -33,11 +36,10 @@ from ttclab.geometry import (
     GeometryConfig,
     closest_point_of_approach,
     landmark_trajectories,
-    least_squares_velocity,
+    least_squares_fit,
     motion_primitive,
     relative_trajectories,
     time_to_collision,
-    velocity_standard_error,
 )
 from ttclab.obstacles import (
     ObstacleConfig,
@@ -54,6 +56,7 @@ __all__ = [
     "DecisionConfig",
     "FrameDecision",
     "decide_frame",
+    "hybrid_ttc_for_window",
     "obstacle_rule",
     "substitute_filtered",
     "keypoint_status",
@@ -286,14 +289,12 @@ def ttc_for_window(
         tracks, the BA has no estimate, or no track has a velocity.
     """
     conf = conf or DecisionConfig()
-    geo = conf.geometry
     M = window.n_tracks
     if M == 0:
         return no_estimate(window, "no track eligible for BA (none seen for the whole window)")
     if window.n_frames < 2:
         return no_estimate(window, "window has a single frame: no velocity")
     status = np.full(M, Status.IN_BA, np.int8)
-    mask = window.mask.copy()
     if conf.use_sba:
         sba = sba_result if sba_result is not None else solve_window(window.points_cam, window.mask, conf.sba)
         if not sba.ok:
@@ -301,43 +302,77 @@ def ttc_for_window(
         ba_outlier = ~sba.inliers
         if conf.lifting == "static-landmark" or not conf.use_ba_outliers:
             status[ba_outlier] = Status.BA_OUTLIER
-        if conf.lifting == "per-observation":
-            if conf.frame == "current":
-                r = relative_trajectories(window.points_cam, sba.s, sba.R)
-            else:  # own camera axes, BA scale only
-                r = window.points_cam * sba.s[None, :, None]
-        else:
-            ref = -1 if conf.frame == "current" else None
-            # a landmark exists at every window time; the samples where the track was seen are used
-            r = landmark_trajectories(sba.landmarks, sba.s, sba.R, sba.t, ref=ref)
+        r = _trajectories(window, sba, conf.lifting, conf.frame)
     else:
         sba = None
         ba_outlier = np.zeros(M, bool)
         r = window.points_cam
+    return _track_decisions(window, conf, r, status, exclude, sba, ba_outlier)[0]
+
+
+def _trajectories(window: TrackWindow, sba: SBAResult, lifting: str, frame: str) -> np.ndarray:
+    """(M, W, 3) relative trajectories of the tracks for ``lifting`` and ``frame`` (module docstring)."""
+    if lifting == "per-observation":
+        if frame == "current":
+            return relative_trajectories(window.points_cam, sba.s, sba.R)
+        return window.points_cam * sba.s[None, :, None]  # own camera axes, BA scale only
+    # a landmark exists at every window time; the samples where the track was seen are used
+    return landmark_trajectories(sba.landmarks, sba.s, sba.R, sba.t, ref=-1 if frame == "current" else None)
+
+
+def _track_motion(
+    t_s: np.ndarray, r: np.ndarray, mask: np.ndarray, min_samples: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Least-squares velocity (M, 3), its standard error (M, 3) and the current position (M, 3) per track
+    (NaN velocity with fewer than ``min_samples`` samples)."""
+    v, se = least_squares_fit(t_s, r, mask, min_samples)  # masked samples are ignored (NaN or not)
+    r_now = np.where(mask[:, -1:], r[:, -1], np.nan)
+    # the track's current sample is always valid for an eligible track; a fit value otherwise
+    missing_now = ~mask[:, -1] & (mask.sum(axis=1) >= min_samples)
+    if missing_now.any():
+        t_mean = np.array([t_s[m].mean() if m.any() else np.nan for m in mask[missing_now]])
+        r_mean = np.nanmean(np.where(mask[missing_now][..., None], r[missing_now], np.nan), axis=1)
+        r_now[missing_now] = r_mean + v[missing_now] * (0.0 - t_mean)[:, None]
+    return v, se, r_now
+
+
+def _track_decisions(
+    window: TrackWindow,
+    conf: DecisionConfig,
+    r: np.ndarray,
+    status: np.ndarray,
+    exclude: np.ndarray | None,
+    sba: SBAResult | None,
+    ba_outlier: np.ndarray,
+) -> tuple[FrameDecision, np.ndarray]:
+    """The per-track part of :func:`ttc_for_window` on given trajectories, and the frame decision.
+
+    Args:
+        window: the track window.
+        conf: decision settings.
+        r: (M, W, 3) relative trajectories.
+        status: (M,) initial statuses (IN_BA, or BA_OUTLIER for tracks to skip); updated in place.
+        exclude: optional (M,) bool, GROUND tracks.
+        sba, ba_outlier: recorded in the decision.
+
+    Returns:
+        (the decision, (M,) bool tracks without a velocity estimate).
+    """
+    geo = conf.geometry
+    M = window.n_tracks
     usable = status != Status.BA_OUTLIER
-    mask = mask & usable[:, None]  # skipped tracks get no samples
+    mask = window.mask & usable[:, None]  # skipped tracks get no samples
     if exclude is not None:
         exclude = np.asarray(exclude, dtype=bool).reshape(-1)
         if exclude.shape != (M,):
             raise ValueError(f"ttc_for_window: exclude has shape {exclude.shape}, expected ({M},)")
         status[exclude & usable] = Status.GROUND
         usable &= ~exclude
-    t_s = window.t_s
-    v = least_squares_velocity(t_s, r, mask)  # masked samples are ignored (NaN or not)
-    few = mask.sum(axis=1) < conf.min_samples
-    v[few] = np.nan
-    r_now = np.where(mask[:, -1:], r[:, -1], np.nan)
-    # the track's current sample is always valid for an eligible track; a fit value otherwise
-    missing_now = ~mask[:, -1] & (mask.sum(axis=1) >= conf.min_samples)
-    if missing_now.any():
-        t_mean = np.array([t_s[m].mean() if m.any() else np.nan for m in mask[missing_now]])
-        r_mean = np.nanmean(np.where(mask[missing_now][..., None], r[missing_now], np.nan), axis=1)
-        r_now[missing_now] = r_mean + v[missing_now] * (0.0 - t_mean)[:, None]
+    v, se, r_now = _track_motion(window.t_s, r, mask, conf.min_samples)
     novel = ~np.isfinite(v).all(axis=1) | ~np.isfinite(r_now).all(axis=1)
     status[usable & novel] = Status.TOO_SHORT
     usable &= ~novel
     cpa, _ = closest_point_of_approach(r_now, v)
-    se = velocity_standard_error(t_s, r, v, mask)
     if conf.velocity_confidence_k > 0:
         v_conf = v.copy()
         v_conf[:, 2] += conf.velocity_confidence_k * np.nan_to_num(se[:, 2], nan=0.0)
@@ -354,10 +389,10 @@ def ttc_for_window(
     usable &= ~recede
     status[usable] = Status.TTC_VALID
     ttc_out = np.where(novel, np.nan, ttc)
-    if not np.any(~novel):
-        return no_estimate(window, "no track with a velocity estimate", status, sba)
+    if novel.all():
+        return no_estimate(window, "no track with a velocity estimate", status, sba), novel
     min_ttc, chosen, prim = select_frame_ttc(status, ttc, cpa, window.track_ids, geo, conf.min_support)
-    return FrameDecision(
+    dec = FrameDecision(
         ts_us=int(window.ts_us[-1]),
         track_ids=window.track_ids.copy(),
         status=status,
@@ -374,6 +409,60 @@ def ttc_for_window(
         ba_outlier=ba_outlier,
         velocity_se=se,
     )
+    return dec, novel
+
+
+def hybrid_ttc_for_window(
+    window: TrackWindow, conf: DecisionConfig, sba: SBAResult, exclude: np.ndarray | None = None
+) -> FrameDecision:
+    """Hybrid lifting in one pass: BA inliers take the static-landmark trajectory, BA outliers their own
+    (``conf.lifting``) one.
+
+    The same decision as ``merge_decisions(ttc_for_window(static-landmark), ttc_for_window(conf), inliers)``
+    where both have an estimate, and as ``ttc_for_window(conf)`` alone where the static-landmark pass has
+    none (``decide_frame``'s rule); every per-track quantity depends on that track's trajectory only.
+
+    Args:
+        window: the track window.
+        conf: decision settings (``use_sba``; the outliers' lifting and the frame).
+        sba: a successful BA solution of this window.
+        exclude: optional (M,) bool, GROUND tracks.
+    """
+    M = window.n_tracks
+    if not conf.use_sba or conf.lifting != "per-observation" or M == 0 or window.n_frames < 2 or not sba.ok:
+        return _two_pass(window, conf, sba, exclude)
+    inlier = np.asarray(sba.inliers, bool)
+    own = _trajectories(window, sba, conf.lifting, conf.frame)
+    static = _trajectories(window, sba, "static-landmark", conf.frame)
+    r = np.where(inlier[:, None, None], static, own)
+    status = np.full(M, Status.IN_BA, np.int8)
+    if not conf.use_ba_outliers:
+        status[~inlier] = Status.BA_OUTLIER
+    dec, novel = _track_decisions(window, conf, r, status, exclude, sba, ~inlier)
+    if not (inlier & ~novel).any():  # the static-landmark pass has no estimate: the own-lifting pass decides
+        return ttc_for_window(window, conf, sba, exclude)
+    if not (~inlier & ~novel).any():
+        # the own-lifting pass has an estimate when one of the inliers has a velocity under it too; a
+        # few such tracks usually show it
+        cand = np.flatnonzero(inlier & ~novel)
+        for rows in (cand[:8], cand[8:]):
+            if len(rows):
+                v, _, r_now = _track_motion(window.t_s, own[rows], window.mask[rows], conf.min_samples)
+                if (np.isfinite(v).all(axis=1) & np.isfinite(r_now).all(axis=1)).any():
+                    break
+        else:
+            return ttc_for_window(window, conf, sba, exclude)  # no estimate
+    return dec
+
+
+def _two_pass(window, conf, sba, exclude) -> FrameDecision:
+    """Hybrid lifting as two ``ttc_for_window`` passes merged per track (:func:`merge_decisions`)."""
+    dec = ttc_for_window(window, conf, sba, exclude=exclude)
+    if sba.ok and dec.has_estimate:
+        static = ttc_for_window(window, replace(conf, lifting="static-landmark"), sba, exclude=exclude)
+        if static.has_estimate:
+            dec = merge_decisions(static, dec, np.asarray(sba.inliers, bool), conf.geometry, conf.min_support)
+    return dec
 
 
 def keypoint_status(frame: TrackFrame, decision: FrameDecision | None) -> np.ndarray:
@@ -451,13 +540,10 @@ def decide_frame(
     ego velocity (3,), its error (3,)) static-world candidates from the depth map (``dconf.dense_depth``).
     """
     exclude = np.isin(win.track_ids, ground_ids) if len(ground_ids) else None
-    dec = ttc_for_window(win, dconf, sba_res, exclude=exclude)
-    if hybrid and sba_res is not None and sba_res.ok and dec.has_estimate:
-        static = ttc_for_window(win, replace(dconf, lifting="static-landmark"), sba_res, exclude=exclude)
-        if static.has_estimate:
-            dec = merge_decisions(
-                static, dec, np.asarray(sba_res.inliers, bool), dconf.geometry, dconf.min_support
-            )
+    if hybrid and sba_res is not None and sba_res.ok:
+        dec = hybrid_ttc_for_window(win, dconf, sba_res, exclude)
+    else:
+        dec = ttc_for_window(win, dconf, sba_res, exclude=exclude)
     if dconf.alarm_rule == "obstacle" and dec.has_estimate:
         if dconf.velocity_estimator == "filter" and filtered is not None:
             own = np.ones(win.n_tracks, bool)

@@ -23,6 +23,7 @@ __all__ = [
     "closest_point_of_approach",
     "expansion_ttc",
     "landmark_trajectories",
+    "least_squares_fit",
     "least_squares_velocity",
     "lift_pixels",
     "motion_primitive",
@@ -201,7 +202,31 @@ def least_squares_velocity(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | No
     Returns:
         (M, 3) velocities in m/s.
     """
-    w, n, dt, rc, sxx = _ls_moments(t_s, r, mask)
+    return _slope(*_ls_moments(t_s, r, mask))
+
+
+def least_squares_fit(
+    t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None = None, min_samples: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`least_squares_velocity` and :func:`velocity_standard_error` from one pass over the samples.
+
+    Args:
+        t_s: (N,) window timestamps in seconds.
+        r: (M, N, 3) relative positions.
+        mask: optional (M, N) bool, which samples each track has.
+        min_samples: tracks with fewer samples get NaN velocities (and standard errors).
+
+    Returns:
+        v (M, 3) in m/s and its standard errors se (M, 3) (NaN with fewer than 3 samples).
+    """
+    moments = _ls_moments(t_s, r, mask)
+    v = _slope(*moments)
+    v[moments[1] < min_samples] = np.nan
+    return v, _slope_error(v, *moments)
+
+
+def _slope(w, n, dt, rc, sxx) -> np.ndarray:
+    """(M, 3) least-squares slopes from :func:`_ls_moments`."""
     sxy = np.einsum("mn,mnc->mc", dt, rc)
     with np.errstate(invalid="ignore", divide="ignore"):
         v = sxy / sxx[:, None]
@@ -437,7 +462,11 @@ def velocity_standard_error(
     Returns:
         (M, 3) standard errors in m/s; NaN for tracks with fewer than 3 samples (no residual left).
     """
-    w, n, dt, rc, sxx = _ls_moments(t_s, r, mask)
+    return _slope_error(v, *_ls_moments(t_s, r, mask))
+
+
+def _slope_error(v, w, n, dt, rc, sxx) -> np.ndarray:
+    """(M, 3) standard errors of the slopes ``v`` from :func:`_ls_moments`."""
     resid = (rc - np.asarray(v, dtype=np.float64)[:, None, :] * dt[..., None]) * w[..., None]
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma2 = (resid**2).sum(axis=1) / (n - 2)[:, None]
