@@ -136,3 +136,22 @@ def test_obstacle_rule_ignores_isolated_fast_tracks_and_catches_a_group():
     dec = obstacle_rule(ttc_for_window(win, conf), win, conf)
     assert dec.alarm and dec.p_alarm > 0.9 and dec.min_ttc_s == pytest.approx(0.625, rel=0.05)
     assert dec.chosen_track_id >= 60  # a member of the group
+
+
+def test_components_match_scipy_connected_components():
+    """The union-find labels are scipy's: the same count, labels in the order of their smallest node."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from ttclab.obstacles import _components
+
+    rng = np.random.default_rng(0)
+    for n in [1, 2, 5, 40, 200]:
+        for n_edges in [0, n // 2, n, 3 * n]:
+            i, j = rng.integers(0, n, (2, n_edges))
+            keep = i < j
+            i, j = i[keep], j[keep]
+            want = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)
+            got = _components(n, i, j)
+            assert got[0] == want[0]
+            np.testing.assert_array_equal(got[1], want[1])

@@ -442,15 +442,10 @@ def hybrid_ttc_for_window(
     if not (inlier & ~novel).any():  # the static-landmark pass has no estimate: the own-lifting pass decides
         return ttc_for_window(window, conf, sba, exclude)
     if not (~inlier & ~novel).any():
-        # the own-lifting pass has an estimate when one of the inliers has a velocity under it too; a
-        # few such tracks usually show it
-        cand = np.flatnonzero(inlier & ~novel)
-        for rows in (cand[:8], cand[8:]):
-            if len(rows):
-                v, _, r_now = _track_motion(window.t_s, own[rows], window.mask[rows], conf.min_samples)
-                if (np.isfinite(v).all(axis=1) & np.isfinite(r_now).all(axis=1)).any():
-                    break
-        else:
+        # the own-lifting pass has an estimate when an inlier with a static-landmark velocity (enough samples,
+        # a time spread) has finite own samples too (finite samples give a finite fit)
+        finite = ~(window.mask & ~np.isfinite(own).all(axis=2)).any(axis=1)
+        if not (inlier & ~novel & finite).any():
             return ttc_for_window(window, conf, sba, exclude)  # no estimate
     return dec
 

@@ -26,8 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
@@ -342,6 +340,32 @@ def combine_cues(eta_d: float, sig_d: float, eta_e: float, sig_e: float) -> tupl
     return float(eta), float(sig)
 
 
+def _components(n: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of the undirected graph on n nodes with edges (i, j).
+
+    Union-find with pointer jumping (a few vectorised rounds; scipy's csgraph costs more in input checks
+    at these sizes). Each node's root becomes the smallest node of its component.
+
+    Returns:
+        (number of components, (n,) labels numbered in the order of their smallest node, as
+        ``scipy.sparse.csgraph.connected_components``).
+    """
+    root = np.arange(n)
+    while True:
+        ri, rj = root[i], root[j]
+        hook = ri != rj
+        if not hook.any():
+            break
+        np.minimum.at(root, np.maximum(ri, rj)[hook], np.minimum(ri, rj)[hook])
+        while True:  # every node to its root
+            up = root[root]
+            if np.array_equal(up, root):
+                break
+            root = up
+    is_root = root == np.arange(n)
+    return int(is_root.sum()), (np.cumsum(is_root) - 1)[root]
+
+
 def group_obstacles(
     position: np.ndarray,
     eta: np.ndarray,
@@ -384,9 +408,7 @@ def group_obstacles(
         keep = d <= conf.link_m + conf.link_rel * np.minimum(z[pairs[:, 0]], z[pairs[:, 1]])
         pairs = pairs[keep]
     n = len(idx)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else (
-        coo_matrix((n, n)))  # fmt: skip
-    n_obs, comp = connected_components(graph, directed=False)
+    n_obs, comp = _components(n, pairs[:, 0], pairs[:, 1])
     label[idx] = comp
     count = np.bincount(comp, minlength=n_obs)
     # the front of each obstacle: its nearest max(⌈q·n⌉, min_front) members (all when fewer)
