@@ -174,3 +174,23 @@ def test_velocity_standard_error_matches_linregress():
             assert v[m, axis] == pytest.approx(fit.slope, rel=1e-9)
             assert se[m, axis] == pytest.approx(fit.stderr, rel=1e-9)
     assert np.isnan(se[3]).all()
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 8, 11])
+def test_least_squares_fit_is_velocity_and_standard_error(n):
+    """One pass gives the bits of least_squares_velocity and velocity_standard_error (any window length)."""
+    from ttclab.geometry import least_squares_fit, velocity_standard_error
+
+    rng = np.random.default_rng(n)
+    t = np.sort(rng.uniform(-0.5, 0.0, n))
+    r = rng.normal(0, 3, (50, n, 3))
+    r[0] = -0.0  # signed zeros are summed as numpy sums them
+    mask = rng.random((50, n)) > 0.3
+    v, se = least_squares_fit(t, r, mask, min_samples=3)
+    v_ref = least_squares_velocity(t, r, mask)
+    v_ref[mask.sum(axis=1) < 3] = np.nan
+    assert v.tobytes() == v_ref.tobytes()
+    assert se.tobytes() == velocity_standard_error(t, r, v_ref, mask).tobytes()
+    from ttclab.geometry import _sum_samples
+
+    assert _sum_samples(r).tobytes() == r.sum(axis=1).tobytes()  # numpy's own order, zeros' signs too

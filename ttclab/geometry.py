@@ -184,10 +184,21 @@ def _ls_moments(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None):
     n = w.sum(axis=1)
     rz = np.where(mask[..., None], r, 0.0)
     t_mean = (w * t).sum(axis=1) / np.maximum(n, 1)
-    r_mean = rz.sum(axis=1) / np.maximum(n, 1)[:, None]
+    r_mean = _sum_samples(rz) / np.maximum(n, 1)[:, None]
     dt = (t[None, :] - t_mean[:, None]) * w
     rc = (rz - r_mean[:, None, :]) * w[..., None]
     return w, n, dt, rc, (dt**2).sum(axis=1)
+
+
+def _sum_samples(a: np.ndarray) -> np.ndarray:
+    """``a.sum(axis=1)`` of an (M, N, 3) array as N slice additions: numpy's order (0 + a_0 + a_1 + …) for
+    this axis, without its per-element loop overhead over the 3 components."""
+    if a.shape[1] == 0:
+        return a.sum(axis=1)
+    out = a[:, 0] + 0.0
+    for k in range(1, a.shape[1]):
+        out += a[:, k]
+    return out
 
 
 def least_squares_velocity(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -469,7 +480,7 @@ def _slope_error(v, w, n, dt, rc, sxx) -> np.ndarray:
     """(M, 3) standard errors of the slopes ``v`` from :func:`_ls_moments`."""
     resid = (rc - np.asarray(v, dtype=np.float64)[:, None, :] * dt[..., None]) * w[..., None]
     with np.errstate(invalid="ignore", divide="ignore"):
-        sigma2 = (resid**2).sum(axis=1) / (n - 2)[:, None]
+        sigma2 = _sum_samples(resid**2) / (n - 2)[:, None]
         se = np.sqrt(sigma2 / sxx[:, None])
     se[(n < 3) | (sxx <= 1e-18)] = np.nan
     return se

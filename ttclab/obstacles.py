@@ -271,9 +271,15 @@ def robust_mean(eta: np.ndarray, sigma: np.ndarray, common: float, robust_k: flo
 
 
 def robust_means(
-    eta: np.ndarray, sigma: np.ndarray, label: np.ndarray, n_groups: int, common: float, robust_k: float
+    eta: np.ndarray,
+    sigma: np.ndarray,
+    label: np.ndarray,
+    n_groups: int,
+    common: float | np.ndarray,
+    robust_k: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`robust_mean` of every group at once (members labelled 0..n_groups−1; NaN members ignored)."""
+    """:func:`robust_mean` of every group at once (members labelled 0..n_groups−1; NaN members ignored);
+    ``common`` is one share for all groups or (n_groups,) shares."""
     ok = np.isfinite(eta) & np.isfinite(sigma) & (sigma > 0)
     e, s, lab = eta[ok], sigma[ok], label[ok]
     nan = np.full(n_groups, np.nan)
@@ -421,12 +427,17 @@ def group_obstacles(
     f_idx = np.flatnonzero(front)
     f_lab = comp[f_idx]
     e_f, s_f, c_f = eta[idx][f_idx], sigma[idx][f_idx], cpa[idx][f_idx]
-    inv, sig = robust_means(e_f, s_f, f_lab, n_obs, conf.depth_common, conf.robust_k)
     if eta_expansion is not None and sigma_expansion is not None:
         ee = np.asarray(eta_expansion, np.float64)[idx][f_idx]
         se = np.asarray(sigma_expansion, np.float64)[idx][f_idx]
-        inv_e, sig_e = robust_means(ee, se, f_lab, n_obs, conf.expansion_common, conf.robust_k)
-        inv, sig = combine_cues_arrays(inv, sig, inv_e, sig_e)
+        # both cues in one call: the expansion estimates as groups n_obs..2·n_obs−1
+        common = np.repeat([conf.depth_common, conf.expansion_common], n_obs)
+        both, both_sig = robust_means(np.concatenate([e_f, ee]), np.concatenate([s_f, se]),
+                                      np.concatenate([f_lab, f_lab + n_obs]), 2 * n_obs, common,
+                                      conf.robust_k)  # fmt: skip
+        inv, sig = combine_cues_arrays(both[:n_obs], both_sig[:n_obs], both[n_obs:], both_sig[n_obs:])
+    else:
+        inv, sig = robust_means(e_f, s_f, f_lab, n_obs, conf.depth_common, conf.robust_k)
     w = 1.0 / s_f**2
     wsum = np.bincount(f_lab, weights=w, minlength=n_obs)
     ocpa = np.stack([np.bincount(f_lab, weights=w * c_f[:, k], minlength=n_obs) for k in range(3)], 1)
