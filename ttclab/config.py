@@ -54,7 +54,7 @@ class PipelineConfig:
             lower image; ``enabled=False`` in the paper preset).
         hybrid_lifting: with per-observation lifting, BA inliers take the static-landmark trajectory
             (ego-motion from the SBA, window-averaged depth) and only BA outliers (movers) their own
-            per-observation one (:func:`merge_decisions`).
+            per-observation one (:func:`ttclab.decision.hybrid_ttc_for_window`, one pass).
         sba_fallback: when the SBA has no estimate (e.g. fewer than ``sba.min_tracks`` tracks close to an
             obstacle that fills the view), decide on the raw lifted points (``use_sba=False``) instead
             of reporting no estimate; frames.csv marks such frames (``sba_fallback``). Off in the paper
