@@ -23,6 +23,7 @@ __all__ = [
     "closest_point_of_approach",
     "expansion_ttc",
     "landmark_trajectories",
+    "least_squares_fit",
     "least_squares_velocity",
     "lift_pixels",
     "motion_primitive",
@@ -183,10 +184,21 @@ def _ls_moments(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None):
     n = w.sum(axis=1)
     rz = np.where(mask[..., None], r, 0.0)
     t_mean = (w * t).sum(axis=1) / np.maximum(n, 1)
-    r_mean = rz.sum(axis=1) / np.maximum(n, 1)[:, None]
+    r_mean = _sum_samples(rz) / np.maximum(n, 1)[:, None]
     dt = (t[None, :] - t_mean[:, None]) * w
     rc = (rz - r_mean[:, None, :]) * w[..., None]
     return w, n, dt, rc, (dt**2).sum(axis=1)
+
+
+def _sum_samples(a: np.ndarray) -> np.ndarray:
+    """``a.sum(axis=1)`` of an (M, N, 3) array as N slice additions: numpy's order (0 + a_0 + a_1 + …) for
+    this axis, without its per-element loop overhead over the 3 components."""
+    if a.shape[1] == 0:
+        return a.sum(axis=1)
+    out = a[:, 0] + 0.0
+    for k in range(1, a.shape[1]):
+        out += a[:, k]
+    return out
 
 
 def least_squares_velocity(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
@@ -201,7 +213,31 @@ def least_squares_velocity(t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | No
     Returns:
         (M, 3) velocities in m/s.
     """
-    w, n, dt, rc, sxx = _ls_moments(t_s, r, mask)
+    return _slope(*_ls_moments(t_s, r, mask))
+
+
+def least_squares_fit(
+    t_s: np.ndarray, r: np.ndarray, mask: np.ndarray | None = None, min_samples: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`least_squares_velocity` and :func:`velocity_standard_error` from one pass over the samples.
+
+    Args:
+        t_s: (N,) window timestamps in seconds.
+        r: (M, N, 3) relative positions.
+        mask: optional (M, N) bool, which samples each track has.
+        min_samples: tracks with fewer samples get NaN velocities (and standard errors).
+
+    Returns:
+        v (M, 3) in m/s and its standard errors se (M, 3) (NaN with fewer than 3 samples).
+    """
+    moments = _ls_moments(t_s, r, mask)
+    v = _slope(*moments)
+    v[moments[1] < min_samples] = np.nan
+    return v, _slope_error(v, *moments)
+
+
+def _slope(w, n, dt, rc, sxx) -> np.ndarray:
+    """(M, 3) least-squares slopes from :func:`_ls_moments`."""
     sxy = np.einsum("mn,mnc->mc", dt, rc)
     with np.errstate(invalid="ignore", divide="ignore"):
         v = sxy / sxx[:, None]
@@ -437,10 +473,14 @@ def velocity_standard_error(
     Returns:
         (M, 3) standard errors in m/s; NaN for tracks with fewer than 3 samples (no residual left).
     """
-    w, n, dt, rc, sxx = _ls_moments(t_s, r, mask)
+    return _slope_error(v, *_ls_moments(t_s, r, mask))
+
+
+def _slope_error(v, w, n, dt, rc, sxx) -> np.ndarray:
+    """(M, 3) standard errors of the slopes ``v`` from :func:`_ls_moments`."""
     resid = (rc - np.asarray(v, dtype=np.float64)[:, None, :] * dt[..., None]) * w[..., None]
     with np.errstate(invalid="ignore", divide="ignore"):
-        sigma2 = (resid**2).sum(axis=1) / (n - 2)[:, None]
+        sigma2 = _sum_samples(resid**2) / (n - 2)[:, None]
         se = np.sqrt(sigma2 / sxx[:, None])
     se[(n < 3) | (sxx <= 1e-18)] = np.nan
     return se

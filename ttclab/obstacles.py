@@ -26,8 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
@@ -273,9 +271,15 @@ def robust_mean(eta: np.ndarray, sigma: np.ndarray, common: float, robust_k: flo
 
 
 def robust_means(
-    eta: np.ndarray, sigma: np.ndarray, label: np.ndarray, n_groups: int, common: float, robust_k: float
+    eta: np.ndarray,
+    sigma: np.ndarray,
+    label: np.ndarray,
+    n_groups: int,
+    common: float | np.ndarray,
+    robust_k: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`robust_mean` of every group at once (members labelled 0..n_groups−1; NaN members ignored)."""
+    """:func:`robust_mean` of every group at once (members labelled 0..n_groups−1; NaN members ignored);
+    ``common`` is one share for all groups or (n_groups,) shares."""
     ok = np.isfinite(eta) & np.isfinite(sigma) & (sigma > 0)
     e, s, lab = eta[ok], sigma[ok], label[ok]
     nan = np.full(n_groups, np.nan)
@@ -342,6 +346,32 @@ def combine_cues(eta_d: float, sig_d: float, eta_e: float, sig_e: float) -> tupl
     return float(eta), float(sig)
 
 
+def _components(n: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of the undirected graph on n nodes with edges (i, j).
+
+    Union-find with pointer jumping (a few vectorised rounds; scipy's csgraph costs more in input checks
+    at these sizes). Each node's root becomes the smallest node of its component.
+
+    Returns:
+        (number of components, (n,) labels numbered in the order of their smallest node, as
+        ``scipy.sparse.csgraph.connected_components``).
+    """
+    root = np.arange(n)
+    while True:
+        ri, rj = root[i], root[j]
+        hook = ri != rj
+        if not hook.any():
+            break
+        np.minimum.at(root, np.maximum(ri, rj)[hook], np.minimum(ri, rj)[hook])
+        while True:  # every node to its root
+            up = root[root]
+            if np.array_equal(up, root):
+                break
+            root = up
+    is_root = root == np.arange(n)
+    return int(is_root.sum()), (np.cumsum(is_root) - 1)[root]
+
+
 def group_obstacles(
     position: np.ndarray,
     eta: np.ndarray,
@@ -384,9 +414,7 @@ def group_obstacles(
         keep = d <= conf.link_m + conf.link_rel * np.minimum(z[pairs[:, 0]], z[pairs[:, 1]])
         pairs = pairs[keep]
     n = len(idx)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n)) if len(pairs) else (
-        coo_matrix((n, n)))  # fmt: skip
-    n_obs, comp = connected_components(graph, directed=False)
+    n_obs, comp = _components(n, pairs[:, 0], pairs[:, 1])
     label[idx] = comp
     count = np.bincount(comp, minlength=n_obs)
     # the front of each obstacle: its nearest max(⌈q·n⌉, min_front) members (all when fewer)
@@ -399,12 +427,17 @@ def group_obstacles(
     f_idx = np.flatnonzero(front)
     f_lab = comp[f_idx]
     e_f, s_f, c_f = eta[idx][f_idx], sigma[idx][f_idx], cpa[idx][f_idx]
-    inv, sig = robust_means(e_f, s_f, f_lab, n_obs, conf.depth_common, conf.robust_k)
     if eta_expansion is not None and sigma_expansion is not None:
         ee = np.asarray(eta_expansion, np.float64)[idx][f_idx]
         se = np.asarray(sigma_expansion, np.float64)[idx][f_idx]
-        inv_e, sig_e = robust_means(ee, se, f_lab, n_obs, conf.expansion_common, conf.robust_k)
-        inv, sig = combine_cues_arrays(inv, sig, inv_e, sig_e)
+        # both cues in one call: the expansion estimates as groups n_obs..2·n_obs−1
+        common = np.repeat([conf.depth_common, conf.expansion_common], n_obs)
+        both, both_sig = robust_means(np.concatenate([e_f, ee]), np.concatenate([s_f, se]),
+                                      np.concatenate([f_lab, f_lab + n_obs]), 2 * n_obs, common,
+                                      conf.robust_k)  # fmt: skip
+        inv, sig = combine_cues_arrays(both[:n_obs], both_sig[:n_obs], both[n_obs:], both_sig[n_obs:])
+    else:
+        inv, sig = robust_means(e_f, s_f, f_lab, n_obs, conf.depth_common, conf.robust_k)
     w = 1.0 / s_f**2
     wsum = np.bincount(f_lab, weights=w, minlength=n_obs)
     ocpa = np.stack([np.bincount(f_lab, weights=w * c_f[:, k], minlength=n_obs) for k in range(3)], 1)
