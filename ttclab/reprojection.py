@@ -51,7 +51,7 @@ class ReprojectionConfig:
             False: the bearings' centres replace the SBA's.
     """
 
-    iterations: int = 3
+    iterations: int = 2
     huber_px: float = 2.0
     min_points: int = 8
     max_shift_rel: float = 0.2
@@ -91,38 +91,39 @@ def resect_translations(
     conf = conf or ReprojectionConfig()
     M, W, _ = rays.shape
     R = np.asarray(R, np.float64)
-    use = mask & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]
-    # component-first layout (3, M, W): the per-observation arithmetic below is on contiguous rows
-    b = np.stack([np.nan_to_num(rays[..., 0]), np.nan_to_num(rays[..., 1]), np.ones((M, W))])
-    b /= np.sqrt(np.sum(b * b, axis=0))  # unit rays
+    use = (mask & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]).T  # (W, M)
+    # frame-first layout (W, M, 3): the per-frame sums below are batched matrix products
+    b = np.ones((W, M, 3))
+    b[..., :2] = np.nan_to_num(rays).transpose(1, 0, 2)
+    b /= np.sqrt(np.einsum("wmi,wmi->wm", b, b))[..., None]  # unit rays
     p = np.nan_to_num(landmarks)
-    pk = np.einsum("mb,wba->amw", p, R)  # R_kᵀ p_j: the landmarks in camera k's axes
-    bp = np.sum(b * pk, axis=0)
+    pk = p[None] @ R  # (W, M, 3): R_kᵀ p_j, the landmarks in camera k's axes
+    bp = np.einsum("wmi,wmi->wm", b, pk)
     c = np.asarray(c0, np.float64).copy()
     thr = conf.huber_px / focal_px
     refined = np.zeros(W, bool)
     eye = np.eye(3)
     # in camera k's axes (P = I − b̂b̂ᵀ, y = R_kᵀ(p − c_k)): Σ w P y = 0 ⇔ (R_k S_k R_kᵀ) c_k = R_k Σ w P R_kᵀ p
     for _ in range(conf.iterations):
-        y = pk - np.einsum("wb,wba->aw", c, R)[:, None, :]  # (3, M, W)
-        z = y[2]
+        y = pk - (c[:, None, :] @ R)  # (W, M, 3)
+        z = y[..., 2]
         ok = use & (z > 1e-3)
         zs = np.where(ok, z, 1.0)
-        by = np.sum(b * y, axis=0)
-        ang = np.sqrt(np.maximum(np.sum(y * y, axis=0) - by * by, 0.0)) / zs
-        w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / (zs * zs), 0.0)
-        wb = w * b
-        S = w.sum(axis=0)[:, None, None] * eye - np.einsum("amw,bmw->wab", wb, b)
-        rhs = (np.sum(w * pk, axis=1) - np.sum(wb * bp, axis=1)).T  # (W, 3)
+        by = np.einsum("wmi,wmi->wm", b, y)
+        ang = np.sqrt(np.maximum(np.einsum("wmi,wmi->wm", y, y) - by * by, 0.0)) / zs
+        w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / (zs * zs), 0.0)  # (W, M)
+        wb = w[..., None] * b
+        S = w.sum(axis=1)[:, None, None] * eye - wb.transpose(0, 2, 1) @ b
+        rhs = (w[:, None, :] @ pk)[:, 0] - (bp[:, None, :] @ wb)[:, 0]  # (W, 3)
         ev = np.linalg.eigvalsh(S)  # S is symmetric positive semi-definite; a flat one is degenerate
-        good = (ok.sum(axis=0) >= conf.min_points) & (ev[:, 0] > 1e-8 * np.maximum(ev[:, -1], 1e-300))
+        good = (ok.sum(axis=1) >= conf.min_points) & (ev[:, 0] > 1e-8 * np.maximum(ev[:, -1], 1e-300))
         if not good.any():
             break
         c_new = c.copy()
         ck = np.linalg.solve(S[good], rhs[good][..., None])[..., 0]  # R_kᵀ c_k
         c_new[good] = np.einsum("wab,wb->wa", R[good], ck)
         c, refined = c_new, good
-    seen = use.any(axis=1)
+    seen = use.any(axis=0)
     depth_scale = float(np.median(np.linalg.norm(p[seen] - c0[-1], axis=1))) if seen.any() else 0.0
     moved = np.linalg.norm(c - c0, axis=1) > conf.max_shift_rel * max(depth_scale, 1e-3)
     c[moved] = c0[moved]
