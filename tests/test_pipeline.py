@@ -276,3 +276,20 @@ def test_merge_decisions_takes_static_for_inliers_and_own_motion_for_outliers():
     assert m.chosen_track_id == 12 and m.min_ttc_s == pytest.approx(0.8)
     assert list(m.status) == [V, V, int(Status.MIN_TTC)]
     np.testing.assert_allclose(m.primitive, [0.5**0.5, -(0.5**0.5)])  # CPA (-0.5, 0.5) of track 12
+
+
+def test_sweep_runs_each_distinct_configuration_once(wall, tmp_path, cache_dir):
+    """A value equal to the base configuration (or repeated) reuses that run; the rows agree exactly."""
+    from ttclab import experiments
+
+    base = PipelineConfig.preset("default", depth="sensor", progress=False, cache_dir=str(cache_dir))
+    jump = base.tracking.jump_m
+    df = experiments.sweep(base, "tracking.jump_m", [jump, jump, 0.5 * jump], [wall], tmp_path, frames=30)
+    assert len(list((tmp_path / "_runs").iterdir())) == 2
+    # the same run read twice: even its timing column agrees (a second run would not)
+    cols = ["precision", "recall", "tp", "fp", "fn", "ms_per_frame"]
+    np.testing.assert_array_equal(df.loc[0, cols].to_numpy(float), df.loc[1, cols].to_numpy(float))
+    again = experiments.sweep(base, "decision.geometry.cpa_max_m", [base.decision.geometry.cpa_max_m], [wall],
+                              tmp_path, frames=30)  # fmt: skip
+    assert len(list((tmp_path / "_runs").iterdir())) == 2  # the base configuration's run, reused
+    np.testing.assert_array_equal(again.loc[0, cols].to_numpy(float), df.loc[0, cols].to_numpy(float))

@@ -142,7 +142,10 @@ def sweep(
             (e.g. ``"tracking.window+sba.min_tracks"``: each value is then a tuple).
         values: the values to try.
         seq_paths: sequences to run (evaluation sequences).
-        out_root: runs go to ``out_root/<param>=<value>/<sequence>``; finished runs are reused.
+        out_root: runs go to ``out_root/_runs/<configuration digest>/<sequence>``, one folder per distinct
+            configuration: a value that reproduces the base configuration, or one that another sweep into
+            the same ``out_root`` ran already, reuses that finished run; each value's evaluation goes to
+            ``out_root/<param>=<value>/_eval``.
         eval_conf: ``ttclab.evaluate.EvalConfig`` (default ``EvalConfig()``).
         jobs, executor, frames: as in :func:`run_many`.
         overwrite: replace earlier runs of another base configuration in ``out_root`` (finished runs of
@@ -164,8 +167,10 @@ def sweep(
             raise ValueError(f"sweep: parameter {param!r} needs {len(keys)} values per entry, got {v!r}")
         conf = base_conf.replace(**(extra or {}), **dict(zip(keys, vals)))
         run_root = Path(out_root) / f"{param.replace('+', '_')}={_value_label(v)}"
+        # one run per distinct configuration (and frame count): sweeps share the base configuration's runs
+        config_root = Path(out_root) / "_runs" / (conf.digest() + (f"_f{frames}" if frames else ""))
         runs = run_many(
-            conf, seq_paths, run_root, jobs=jobs, executor=executor, frames=frames, overwrite=overwrite
+            conf, seq_paths, config_root, jobs=jobs, executor=executor, frames=frames, overwrite=overwrite
         )
         ev_conf = dataclasses.replace(
             eval_conf, label_cache_dir=eval_conf.label_cache_dir or str(Path(out_root) / "_labels")
