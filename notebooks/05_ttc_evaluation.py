@@ -61,7 +61,7 @@ work = work_folder(work_dir, prefix="ttclab_nb05_")  # a temporary folder is rem
 # scene sets are defined once, in ttclab.experiments (the tuning scene is never evaluated)
 if full:
     tuning_spec, eval_specs = experiments.scene_specs("tuning"), experiments.scene_specs("eval", seeds=(1, 2))
-else:  # short scenes for CI (< 4 min): a 2 m/s wall approach and a crossing pedestrian
+else:  # short scenes for CI (< 5 min): a 2 m/s wall approach and a crossing pedestrian
     tuning_spec, eval_specs = experiments.scene_specs("tuning-short"), experiments.scene_specs("ci")
 scenes = experiments.synthesize_scenes(tuning_spec + eval_specs, work / "scenes", jobs=jobs)
 tuning, evals = scenes[0], scenes[1:]

@@ -18,7 +18,7 @@
 # tracks at close range, optical expansion, per-track Kalman filter vs window line, the obstacle rule vs the
 # k-th-smallest point TTC, dense static-world depth, edge-aware depth sampling and the ego-motion check.
 # Precision, recall and action success per value, as plots and one table.
-# The default settings are small so the notebook runs in CI (< 4 min; the sweeps share the runs of identical configurations); `full=True` runs the real study.
+# The default settings are small so the notebook runs in CI (< 5 min; the sweeps share the runs of identical configurations); `full=True` runs the real study.
 
 # %% tags=["parameters"]
 full: bool = False  # True: the real study (every preset, seeds 1 and 2, full ranges); False: a CI-sized run

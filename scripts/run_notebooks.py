@@ -52,9 +52,9 @@ def _jobs(notebooks: list[Path], write_figures: bool) -> list[tuple[Path, str, d
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("names", nargs="*", help="notebook name fragments to run (default: all)")
-    # 240 s: the slowest CI-sized notebooks (05 evaluation, 06 ablations) take 130–210 s on a 2-core machine;
-    # all seven together stay near 10 minutes, which keeps CI within its 30 minutes
-    parser.add_argument("--budget-s", type=float, default=240.0, help="per-notebook wall-clock budget")
+    # 300 s: the slowest CI-sized notebooks (05 evaluation, 06 ablations) take 130 s on a fast 2-core machine
+    # and 210–290 s on a slow one (2.5x slower per core); all seven together take 6–13 minutes
+    parser.add_argument("--budget-s", type=float, default=300.0, help="per-notebook wall-clock budget")
     parser.add_argument("--keep-executed", metavar="DIR", default=None,
                         help="write the executed notebooks to DIR (default: a temporary folder, removed)")
     parser.add_argument("--write-figures", action="store_true",
