@@ -71,7 +71,12 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
     "default-no-refinement": (
         "default",
         {"translation_refinement": False},
-        "`default` with the SBA's own camera centres (no translation refinement from the bearings)",
+        "`default` with the SBA's own camera poses (no refinement from the bearings)",
+    ),
+    "default-centres-only": (
+        "default",
+        {"reprojection.rotation": False, "reprojection.anchor": "sba"},
+        "`default` refining only the camera centres (the SBA's rotations and landmarks kept)",
     ),
     "paper": ("paper", {}, "ttclab `paper` preset (ORB)"),
 }

@@ -68,7 +68,7 @@ def measure(preset: str, args) -> dict:
     from ttclab.config import PipelineConfig
     from ttclab.decision import decide_frame
     from ttclab.expansion import optical_expansion
-    from ttclab.reprojection import refine_translations
+    from ttclab.reprojection import refine_poses
     from ttclab.sba import solve_window
     from ttclab.tracking import TrackManager
 
@@ -85,7 +85,7 @@ def measure(preset: str, args) -> dict:
         t2 = time.perf_counter()
         res = solve_window(win.points_cam, win.mask, be.sba) if win.n_tracks else None
         if be.translation_refinement and res is not None and res.ok:
-            res = refine_translations(res, win.uv, win.mask, K, None, be.reprojection)
+            res = refine_poses(res, win.uv, win.mask, K, None, be.reprojection)
         t3 = time.perf_counter()
         exp = None
         if be.decision.use_expansion and be.decision.alarm_rule == "obstacle" and win.n_tracks:

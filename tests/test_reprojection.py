@@ -12,7 +12,7 @@ from ttclab.reprojection import (
     ReprojectionConfig,
     fuse_centres,
     path_roughness,
-    refine_translations,
+    refine_poses,
     resect_translations,
 )
 from ttclab.sba import SBAConfig, solve_window
@@ -62,7 +62,7 @@ def test_per_frame_depth_offsets_no_longer_move_the_centres():
         return np.abs((t - t[-1]) - (c - c[-1])).max()
 
     before = rel_err(sba.t)
-    after = rel_err(refine_translations(sba, uv, mask, K, conf=ReprojectionConfig(fuse=False)).t)
+    after = rel_err(refine_poses(sba, uv, mask, K, conf=ReprojectionConfig(fuse=False)).t)
     assert before > 1.5e-3  # the depth offsets reach the BA centres (mm level)
     assert after < 0.6 * before  # halved here (the BA rotations and landmarks keep part of the offsets)
 
@@ -77,7 +77,7 @@ def test_too_few_points_keep_the_ba_centre_and_no_estimate_passes_through():
     np.testing.assert_array_equal(got[2], c0[2])
     np.testing.assert_allclose(got[[0, 1, 3, 4]], c[[0, 1, 3, 4]], atol=1e-9)
     bad = solve_window(np.full((3, 2, 3), np.nan), np.zeros((3, 2), bool), SBAConfig())
-    assert not bad.ok and refine_translations(bad, np.zeros((3, 2, 2)), np.zeros((3, 2), bool), K) is bad
+    assert not bad.ok and refine_poses(bad, np.zeros((3, 2, 2)), np.zeros((3, 2), bool), K) is bad
 
 
 def test_config_is_validated():

@@ -71,10 +71,11 @@ class PipelineConfig:
             matches' homography implies (``ttclab.egomotion.check_rotation``); a disagreement makes the frame
             a defined "no estimate" (reason ``ego-motion-check``) instead of a decision on broken poses.
         egomotion: settings of that check.
-        translation_refinement: re-estimate the SBA's camera centres from the inlier tracks' bearings with
-            its rotations and landmarks held fixed (``ttclab.reprojection``): per-frame depth errors (a
+        translation_refinement: re-estimate the SBA's camera centres (and, with ``reprojection.rotation``,
+            rotations) from the inlier tracks' bearings (``ttclab.reprojection``): per-frame depth errors (a
             monocular network's scale jitter, a depth frame taken at another time) then no longer move the
-            centres along the viewing direction. Off in the paper preset.
+            centres along the viewing direction, and far points' bearings fix the rotation that noisy
+            3D–3D depth leaves off. Off in the paper preset.
         reprojection: settings of that refinement.
         ground_stride_px: pixel stride of the depth-map points fed to the ground-plane fit.
         cache_dir: folder for the depth cache (``ttclab.depth`` cache back-end) and the feature cache;

@@ -42,7 +42,7 @@ from ttclab.features import Features, make_frontend, match_to_history
 from ttclab.features.matching import filter_matches_motion
 from ttclab.geometry import lift_pixels
 from ttclab.obstacles import dense_candidates
-from ttclab.reprojection import refine_translations
+from ttclab.reprojection import refine_poses
 from ttclab.runs import (
     assemble,
     atomic_write_text,
@@ -264,7 +264,9 @@ class _Runner:
         if conf.decision.use_sba and win.n_tracks:
             sba_res = solve_window(win.points_cam, win.mask, conf.sba)
             if conf.translation_refinement and sba_res.ok:  # centres from bearings, not per-frame depth
-                sba_res = refine_translations(sba_res, win.uv, win.mask, self.K, self.dist, conf.reprojection)
+                sba_res = refine_poses(
+                    sba_res, win.uv, win.mask, self.K, self.dist, conf.reprojection, points_cam=win.points_cam
+                )
         ms["sba"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()

@@ -32,7 +32,8 @@ __all__ = [
     "ReprojectionConfig",
     "fuse_centres",
     "path_roughness",
-    "refine_translations",
+    "refine_poses",
+    "resect_poses",
     "resect_translations",
 ]
 
@@ -49,6 +50,16 @@ class ReprojectionConfig:
             from the BA's is not trusted (the BA's is kept): a guard against a degenerate configuration.
         fuse: blend the bearings' centres with the SBA's by their path roughness (:func:`fuse_centres`);
             False: the bearings' centres replace the SBA's.
+        rotation: refine each frame's rotation together with its centre (:func:`resect_poses`); False: the
+            SBA's rotations are kept (:func:`resect_translations`).
+        max_rotation_deg: (anchor "sba") a refined rotation further than this from the BA's is not trusted
+            (the frame keeps the BA's pose).
+        anchor: the landmarks the poses are resected against (with ``rotation``): "sba" — the BA's
+            landmarks, starting from the BA's poses; "current" — the current frame's lifted points,
+            every earlier pose starting from the current one, so a broken BA pose (few tracks close to a
+            surface, where noisy depth leaves the 3D–3D rotation tens of degrees off) is not the start.
+        max_window_rotation_deg: (anchor "current") a frame whose resected rotation is further than this
+            from the current one, or whose median residual exceeds ``huber_px``, keeps the BA's pose.
     """
 
     iterations: int = 2
@@ -56,12 +67,22 @@ class ReprojectionConfig:
     min_points: int = 8
     max_shift_rel: float = 0.2
     fuse: bool = True
+    rotation: bool = False
+    max_rotation_deg: float = 3.0
+    anchor: str = "sba"
+    max_window_rotation_deg: float = 30.0
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.min_points < 3:
             raise ValueError("ReprojectionConfig: iterations >= 1 and min_points >= 3")
-        if not (self.huber_px > 0 and self.max_shift_rel > 0):
-            raise ValueError("ReprojectionConfig: huber_px and max_shift_rel must be > 0")
+        if not (self.huber_px > 0 and self.max_shift_rel > 0 and self.max_rotation_deg > 0
+                and self.max_window_rotation_deg > 0):
+            raise ValueError(
+                "ReprojectionConfig: huber_px, max_shift_rel, max_rotation_deg and max_window_rotation_deg "
+                "must be > 0"
+            )
+        if self.anchor not in ("sba", "current"):
+            raise ValueError(f"ReprojectionConfig.anchor must be 'sba' or 'current', got {self.anchor!r}")
 
 
 def resect_translations(
@@ -93,9 +114,7 @@ def resect_translations(
     R = np.asarray(R, np.float64)
     use = (mask & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]).T  # (W, M)
     # frame-first layout (W, M, 3): the per-frame sums below are batched matrix products
-    b = np.ones((W, M, 3))
-    b[..., :2] = np.nan_to_num(rays).transpose(1, 0, 2)
-    b /= np.sqrt(np.einsum("wmi,wmi->wm", b, b))[..., None]  # unit rays
+    b = _unit_rays(rays)
     p = np.nan_to_num(landmarks)
     pk = p[None] @ R  # (W, M, 3): R_kᵀ p_j, the landmarks in camera k's axes
     bp = np.einsum("wmi,wmi->wm", b, pk)
@@ -130,15 +149,108 @@ def resect_translations(
     return c, refined & ~moved
 
 
-def refine_translations(
+def _unit_rays(rays: np.ndarray) -> np.ndarray:
+    """(M, W, 2) normalised observations → (W, M, 3) unit rays (frame-first; NaN rows become zeros' ray)."""
+    M, W, _ = rays.shape
+    b = np.ones((W, M, 3))
+    b[..., :2] = np.nan_to_num(rays).transpose(1, 0, 2)
+    return b / np.sqrt(np.einsum("wmi,wmi->wm", b, b))[..., None]
+
+
+def resect_poses(
+    rays: np.ndarray,
+    mask: np.ndarray,
+    landmarks: np.ndarray,
+    R0: np.ndarray,
+    c0: np.ndarray,
+    focal_px: float,
+    conf: ReprojectionConfig | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Camera rotations and centres from bearings to known landmarks (motion-only bundle adjustment).
+
+    Why: the SBA's rotations rest on 3D–3D alignment of noisy depths. A rotation error δ of a few tenths
+    of a degree, held fixed, is absorbed by a sideways centre shift δ·z of the far points' depth z (tens of
+    centimetres at 15 m); the bearings of far points fix the rotation to a fraction of a pixel instead,
+    while near points fix the translation. Per frame k, Gauss–Newton on the angular residuals of
+    :func:`resect_translations` over (δ_k, d_k), with R_k ← R_k Exp(δ_k) and c_k ← c_k + R_k d_k, and
+    the Jacobian of y = R_kᵀ (p − c_k): ∂y/∂δ = [y]×, ∂y/∂d = −I (Triggs et al., "Bundle Adjustment — A
+    Modern Synthesis", 1999, for the motion-only case of bundle adjustment).
+
+    Args:
+        rays: (M, W, 2) undistorted normalised observations (NaN where missing).
+        mask: (M, W) bool, observations to use (static landmarks only).
+        landmarks: (M, 3) landmark positions in the world frame.
+        R0: (W, 3, 3) initial camera-to-world rotations.
+        c0: (W, 3) initial camera centres.
+        focal_px: focal length in pixels (sets the Huber threshold in normalised units).
+        conf: settings (``iterations`` Gauss–Newton steps, ``huber_px``, ``min_points``).
+
+    Returns:
+        (R (W, 3, 3), c (W, 3), solved (W,) bool, residual_px (W,) median angular residual in pixels):
+        frames that could not be solved keep ``R0``, ``c0`` (the caller's guards judge the others).
+    """
+    from scipy.spatial.transform import Rotation
+
+    conf = conf or ReprojectionConfig()
+    M, W, _ = rays.shape
+    R = np.asarray(R0, np.float64).copy()
+    c = np.asarray(c0, np.float64).copy()
+    use = (mask & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]).T  # (W, M)
+    b = _unit_rays(rays)
+    p = np.nan_to_num(landmarks)
+    thr = conf.huber_px / focal_px
+    refined = np.zeros(W, bool)
+    eye = np.eye(3)
+    for _ in range(conf.iterations + 1):  # one step more than the translation-only solver: it is non-linear
+        y = (p[None] - c[:, None, :]) @ R  # (W, M, 3): R_kᵀ (p_j − c_k)
+        z = y[..., 2]
+        ok = use & (z > 1e-3)
+        zs = np.where(ok, z, 1.0)
+        Py = y - b * np.einsum("wmi,wmi->wm", b, y)[..., None]  # the part of y off the observed ray
+        ang = np.linalg.norm(Py, axis=2) / zs
+        w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / (zs * zs), 0.0)
+        J = np.empty((W, M, 3, 6))
+        J[..., 0, 0], J[..., 0, 1], J[..., 0, 2] = 0.0, -y[..., 2], y[..., 1]  # [y]×
+        J[..., 1, 0], J[..., 1, 1], J[..., 1, 2] = y[..., 2], 0.0, -y[..., 0]
+        J[..., 2, 0], J[..., 2, 1], J[..., 2, 2] = -y[..., 1], y[..., 0], 0.0
+        J[..., 3:] = -eye
+        J -= b[..., :, None] * np.einsum("wma,wmaj->wmj", b, J)[..., None, :]  # P J
+        wJ = w[..., None, None] * J
+        H = np.einsum("wmai,wmaj->wij", wJ, J)
+        g = np.einsum("wmai,wma->wi", wJ, Py)
+        ev = np.linalg.eigvalsh(H)
+        good = (ok.sum(axis=1) >= conf.min_points) & (ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300))
+        if not good.any():
+            break
+        step = np.linalg.solve(H[good], -g[good][..., None])[..., 0]
+        c[good] += np.einsum("wab,wb->wa", R[good], step[:, 3:])
+        R[good] = R[good] @ Rotation.from_rotvec(step[:, :3]).as_matrix()
+        refined = good
+    y = (p[None] - c[:, None, :]) @ R
+    ok = use & (y[..., 2] > 1e-3)
+    off = y - b * np.einsum("wmi,wmi->wm", b, y)[..., None]
+    ang = np.linalg.norm(off, axis=2) / np.where(ok, y[..., 2], 1.0)
+    resid_px = np.array([np.median(a[o]) * focal_px if o.any() else np.inf for a, o in zip(ang, ok)])
+    return R, c, refined, resid_px
+
+
+def _rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """(W,) angles between two stacks of rotations."""
+    d = np.einsum("wba,wbc->wac", Ra, Rb)
+    return np.degrees(np.arccos(np.clip((np.trace(d, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def refine_poses(
     sba: SBAResult,
     uv: np.ndarray,
     mask: np.ndarray,
     K: np.ndarray,
     dist: np.ndarray | None = None,
     conf: ReprojectionConfig | None = None,
+    points_cam: np.ndarray | None = None,
 ) -> SBAResult:
-    """The BA result with its camera centres re-estimated from the inlier tracks' bearings.
+    """The BA result with its camera centres (and, with ``conf.rotation``, rotations) re-estimated from the
+    inlier tracks' bearings.
 
     Args:
         sba: a BA solution of the window (returned unchanged when it has no estimate).
@@ -146,10 +258,14 @@ def refine_translations(
         mask: (M, W) valid observations (the window's mask).
         K: (3, 3) intrinsics; dist: distortion coefficients or None.
         conf: settings.
+        points_cam: (M, W, 3) the window's lifted points (camera axes); needed by ``anchor="current"``
+            (without them the BA's landmarks are the anchor).
 
     Returns:
         a copy of ``sba`` with ``t`` replaced by the bearings' centres, blended with the SBA's by their
-        roughness when ``conf.fuse`` (frames that could not be refined keep the BA's centre).
+        roughness when ``conf.fuse`` (frames that could not be refined keep the BA's pose); with
+        ``conf.rotation`` also ``R`` (and, anchored on the current frame, the landmarks of the tracks seen
+        in it), expressed in the BA's gauge (world = camera 0).
     """
     if not sba.ok:
         return sba
@@ -161,10 +277,42 @@ def refine_translations(
     if ok.any():
         rays[ok] = undistort_normalised(flat[ok], K, dist)
     use = np.asarray(mask, bool) & np.asarray(sba.inliers, bool)[:, None]
-    c, _ = resect_translations(rays.reshape(M, W, 2), use, sba.landmarks, sba.R, sba.t, float(K[0, 0]), conf)
+    rays = rays.reshape(M, W, 2)
+    f = float(K[0, 0])
+    landmarks = sba.landmarks
+    if conf.rotation and conf.anchor == "current" and points_cam is not None:
+        # landmarks = the current frame's lifted points: their bearings are exact, their depth errors
+        # only radial; every earlier pose is resected against them from the current pose (frames are
+        # tens of milliseconds apart), so a broken BA pose is not the starting point
+        q = np.asarray(points_cam, np.float64)[:, -1]
+        here = use[:, -1] & np.isfinite(q).all(axis=1)
+        landmarks = np.where(here[:, None], (sba.s[-1] * q) @ sba.R[-1].T + sba.t[-1], np.nan)
+        R_init = np.broadcast_to(sba.R[-1], sba.R.shape).copy()
+        c_init = np.broadcast_to(sba.t[-1], sba.t.shape).copy()
+        R, c, solved, resid = resect_poses(rays, use & here[:, None], landmarks, R_init, c_init, f, conf)
+        turn = _rotation_angle_deg(R_init, R)
+        good = solved & (resid <= conf.huber_px) & (turn <= conf.max_window_rotation_deg)
+        good[-1] = False  # the current frame fits its own landmarks exactly: its pose is the BA's
+        R[~good], c[~good] = sba.R[~good], sba.t[~good]
+        landmarks = np.where(here[:, None], landmarks, sba.landmarks)
+    elif conf.rotation:
+        R, c, solved, _ = resect_poses(rays, use, sba.landmarks, sba.R, sba.t, f, conf)
+        seen = use.any(axis=1)
+        ranges = np.linalg.norm(sba.landmarks[seen] - sba.t[-1], axis=1)
+        depth_scale = float(np.median(ranges)) if len(ranges) else 0.0
+        moved = np.linalg.norm(c - sba.t, axis=1) > conf.max_shift_rel * max(depth_scale, 1e-3)
+        moved |= _rotation_angle_deg(sba.R, R) > conf.max_rotation_deg
+        R[moved], c[moved] = sba.R[moved], sba.t[moved]
+    else:
+        R = sba.R
+        c, _ = resect_translations(rays, use, sba.landmarks, sba.R, sba.t, float(K[0, 0]), conf)
     if conf.fuse:
         c = fuse_centres(sba.t, c)
-    return replace(sba, t=c)
+    if not conf.rotation:
+        return replace(sba, t=c)
+    # back to the BA's gauge (world = camera 0): the refined frame 0 is no longer the identity
+    R0, c0 = R[0], c[0]
+    return replace(sba, R=np.einsum("ba,wbc->wac", R0, R), t=(c - c0) @ R0, landmarks=(landmarks - c0) @ R0)
 
 
 def path_roughness(centres: np.ndarray) -> float:

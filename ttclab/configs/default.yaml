@@ -15,7 +15,10 @@ depth_sample: edge-aware           # no depth for a keypoint on a depth disconti
 egomotion_check: true              # BA rotation vs the matches' homography rotation: a broken frame is "no estimate"
 egomotion:
   max_disagreement_deg: 6.0
-translation_refinement: true       # SBA camera centres re-estimated from the bearings (ttclab.reprojection)
+translation_refinement: true       # SBA camera poses re-estimated from the bearings (ttclab.reprojection)
+reprojection:
+  rotation: true                   # rotations too: far points' bearings fix them, noisy 3D-3D depth does not
+  anchor: current                  # resected against the current frame's lifted points, not the BA's poses
 tracking:
   window: 5
   depth_cap_m: 20.0
