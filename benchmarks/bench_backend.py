@@ -72,7 +72,7 @@ def measure(preset: str, args) -> dict:
     from ttclab.sba import solve_window
     from ttclab.tracking import TrackManager
 
-    be = PipelineConfig.preset(preset)
+    be = PipelineConfig.preset(preset).with_depth_error_model()
     tconf = dataclasses.replace(be.tracking, window=args.window, min_observations=None)
     tm = TrackManager(tconf)
     rows = []
@@ -85,7 +85,7 @@ def measure(preset: str, args) -> dict:
         t2 = time.perf_counter()
         res = solve_window(win.points_cam, win.mask, be.sba) if win.n_tracks else None
         if be.translation_refinement and res is not None and res.ok:
-            res = refine_poses(res, win.uv, win.mask, K, None, be.reprojection)
+            res = refine_poses(res, win.uv, win.mask, K, None, be.reprojection, points_cam=win.points_cam)
         t3 = time.perf_counter()
         exp = None
         if be.decision.use_expansion and be.decision.alarm_rule == "obstacle" and win.n_tracks:

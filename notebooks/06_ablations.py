@@ -45,7 +45,8 @@ velocity_estimators: list = []  # e.g. ["window", "filter"] (per-track Kalman); 
 dense_depth: list = []  # dense static-world depth candidates, e.g. [False, True]; empty: no sweep
 depth_samples: list = []  # e.g. ["nearest", "edge-aware"]; empty: no sweep
 egomotion_checks: list = []  # ego-motion rotation check, e.g. [False, True]; empty: no sweep
-translation_refinements: list = []  # SBA centres re-estimated from bearings, e.g. [False, True]; empty: no sweep
+translation_refinements: list = []  # SBA poses re-estimated from bearings, e.g. [False, True]; empty: no sweep
+pose_refinements: list = []  # what the bearings refine, e.g. ["centres", "poses", "anchored"]; empty: no sweep
 frames: int = 0  # frames per scene; 0: all (the wall reaches TTC < 1 s only after ~4 s)
 jobs: int = 2  # parallel processes for scene synthesis and runs
 fig_dir: str = ""  # figure folder; empty: $TTCLAB_FIGURES_DIR, else the repository's figures/
@@ -87,6 +88,7 @@ if full:
     depth_samples = depth_samples or ["nearest", "edge-aware"]
     egomotion_checks = egomotion_checks or [False, True]
     translation_refinements = translation_refinements or [False, True]
+    pose_refinements = pose_refinements or ["centres", "poses", "anchored"]
     frames = 0
     specs = experiments.scene_specs("eval", seeds=(1, 2))  # scene sets: ttclab.experiments
 else:
@@ -98,6 +100,7 @@ print("scenes:", [s.name for s in scenes])
 
 # %%
 # every sweep: (dotted parameter, values); a window w keeps the default's "w-1 of w frames" rule
+POSE_REFINEMENTS = {"centres": (False, "sba"), "poses": (True, "sba"), "anchored": (True, "current")}
 sweeps = [
     ("tracking.window+tracking.min_observations", [(w, max(2, w - 1)) for w in windows]),
     ("decision.geometry.cpa_max_m", cpa_values),
@@ -122,7 +125,9 @@ sweeps = [
     ("decision.dense_depth", dense_depth),  # static-world TTC of every depth-grid pixel
     ("depth_sample", depth_samples),  # real rotation: depth edges ...
     ("egomotion_check", egomotion_checks),  # ... and the ego-motion sanity check
-    ("translation_refinement", translation_refinements),  # camera centres from bearings, not per-frame depth
+    ("translation_refinement", translation_refinements),  # camera poses from bearings, not per-frame depth
+    # ... centres only (the SBA's rotations), rotations too, and anchored on the current frame's points
+    ("reprojection.rotation+reprojection.anchor", [POSE_REFINEMENTS[p] for p in pose_refinements]),
 ]
 tables = []
 for param, values in sweeps:

@@ -244,8 +244,9 @@ def test_trace_on_synthetic_wall_approach(make_scene):
     seq = open_sequence(scene)
     # the one per-frame loop with exact depth (simulated-monocular at level 0 = the scene's depth), the
     # XM cost without the scale prior (near the wall only 6-15 tracks remain at this resolution)
+    # (the SBA's own poses: the bearing refinement is tested in tests/test_reprojection.py)
     conf = PipelineConfig.preset("default", progress=False).replace(
-        **{"depth_conf.simulated.level": 0.0, "sba.scale_prior_lambda": 0.0}
+        **{"depth_conf.simulated.level": 0.0, "sba.scale_prior_lambda": 0.0, "translation_refinement": False}
     )
     trace = trace(conf, seq, range(0, 30))
     assert [r["i"] for r in trace] == list(range(30))

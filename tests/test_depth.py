@@ -658,3 +658,29 @@ def test_splat_depth_equals_brute_force_minimum():
     np.minimum.at(ref, (v[ok], u[ok]), pts[ok, 2])
     ref[np.isinf(ref)] = np.nan
     np.testing.assert_allclose(got, ref, rtol=1e-6)
+
+
+def test_relative_error_convention_pin():
+    """The decision's depth error per back-end (σ_z / z): literal values, the simulated level scales it."""
+    from ttclab.config import PipelineConfig
+    from ttclab.depth import relative_error
+
+    assert relative_error("sensor") == 0.02
+    assert relative_error("stereo-sgbm") == 0.05
+    assert relative_error("unidepth") == 0.10
+    sim = DepthConfig(simulated=SimulatedMonocularConfig(level=2.0))
+    assert relative_error("simulated-monocular", sim) == pytest.approx(0.20)
+    exact = DepthConfig(simulated=SimulatedMonocularConfig(level=0.0))
+    assert relative_error("simulated-monocular", exact) == 0.02
+    assert relative_error("cache", DepthConfig(cache=CacheConfig(inner="sensor"))) == 0.02
+    assert relative_error("cache", DepthConfig(cache=CacheConfig(inner=None))) == 0.10
+    with pytest.raises(DepthError, match="unknown depth back-end"):
+        relative_error("lidar")
+    # `default` leaves it to the back-end; `paper` keeps its own literal value
+    d = PipelineConfig.preset("default", depth="sensor")
+    assert d.decision.obstacles.depth_rel_sigma is None
+    assert d.with_depth_error_model().decision.obstacles.depth_rel_sigma == 0.02
+    monocular = PipelineConfig.preset("default").with_depth_error_model()
+    assert monocular.decision.obstacles.depth_rel_sigma == 0.10
+    p = PipelineConfig.preset("paper")
+    assert p.with_depth_error_model() is p

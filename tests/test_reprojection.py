@@ -3,6 +3,8 @@ windows: the truth is the generator's poses)."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -13,6 +15,7 @@ from ttclab.reprojection import (
     fuse_centres,
     path_roughness,
     refine_poses,
+    resect_poses,
     resect_translations,
 )
 from ttclab.sba import SBAConfig, solve_window
@@ -80,11 +83,56 @@ def test_too_few_points_keep_the_ba_centre_and_no_estimate_passes_through():
     assert not bad.ok and refine_poses(bad, np.zeros((3, 2, 2)), np.zeros((3, 2), bool), K) is bad
 
 
+def _angle_deg(Ra, Rb):
+    return np.degrees(np.linalg.norm(Rotation.from_matrix(np.swapaxes(Ra, -1, -2) @ Rb).as_rotvec(), axis=-1))
+
+
+def test_exact_bearings_recover_rotations_and_centres_from_a_wrong_start():
+    """Motion-only BA: 1.5° rotation errors and 5 cm centre errors at the start, the generator's poses
+    recovered (a translation-only solve with those rotations held fixed cannot do it)."""
+    P, R, c, _, uv = _walk()
+    R0 = R @ Rotation.from_rotvec(np.tile(np.radians([0.5, -1.2, 0.7]), (5, 1))).as_matrix()
+    c0 = c + np.array([0.03, -0.02, 0.03])
+    mask = np.ones(uv.shape[:2], bool)
+    conf = ReprojectionConfig(iterations=4)
+    got_R, got_c, solved, resid, _ = resect_poses(_rays(uv), mask, P, R0, c0, K[0, 0], conf)
+    assert solved.all() and (resid < 1e-6).all()
+    assert _angle_deg(got_R, R).max() < 1e-7
+    np.testing.assert_allclose(got_c, c, atol=1e-8)
+    fixed, _ = resect_translations(_rays(uv), mask, P, R0, c0, K[0, 0])
+    assert np.abs(fixed - c).max() > 0.05  # a held rotation error becomes a centre error
+
+
+def test_anchored_refinement_repairs_a_broken_ba_rotation():
+    """The BA's poses 4–10° off (what noisy depth of a few near points gives): anchored on the current
+    frame's lifted points, the relative rotations and centres come back to the generator's."""
+    P, R, c, pc, uv = _walk()
+    mask = np.ones(uv.shape[:2], bool)
+    sba = solve_window(pc, mask, SBAConfig())
+    assert sba.ok
+    wrong = Rotation.from_rotvec(np.radians(np.c_[[10.0, -6, 4, -5, 0], [3.0, 4, -4, 2, 0], np.zeros(5)]))
+    shift = np.r_[[[0.1, -0.05, 0.08]] * 4, [[0.0, 0.0, 0.0]]]  # the current pose is right
+    broken = dataclasses.replace(sba, R=sba.R @ wrong.as_matrix(), t=sba.t + shift)
+    conf = ReprojectionConfig(rotation=True, anchor="current", fuse=False, iterations=4)
+    got = refine_poses(broken, uv, mask, K, conf=conf, points_cam=pc)
+    rel = lambda RR: np.einsum("ba,wbc->wac", RR[-1], RR)  # noqa: E731  R_nᵀ R_k
+    assert _angle_deg(rel(broken.R), rel(R)).max() > 5.0
+    assert _angle_deg(rel(got.R), rel(R)).max() < 1e-6
+    # centres relative to the current camera, in its axes
+    np.testing.assert_allclose((got.t - got.t[-1]) @ got.R[-1], (c - c[-1]) @ R[-1], atol=1e-8)
+    np.testing.assert_allclose(got.R[0], np.eye(3), atol=1e-12)  # the BA's gauge: world = camera 0
+    # the anchor held the BA's landmarks for the current frame: each still projects onto its ray there
+    y = (got.landmarks - got.t[-1]) @ got.R[-1]
+    np.testing.assert_allclose(y[:, :2] / y[:, 2:], _rays(uv[:, -1]), atol=1e-9)
+
+
 def test_config_is_validated():
     with pytest.raises(ValueError, match="iterations"):
         ReprojectionConfig(iterations=0)
     with pytest.raises(ValueError, match="huber_px"):
         ReprojectionConfig(huber_px=0.0)
+    with pytest.raises(ValueError, match="anchor"):
+        ReprojectionConfig(anchor="first")
 
 
 def test_fusion_keeps_the_smoother_path():

@@ -213,6 +213,16 @@ class PipelineConfig:
             node[parts[-1]] = plain(dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value)
         return type(self).from_dict(d)
 
+    def with_depth_error_model(self) -> PipelineConfig:
+        """Copy with the decision's depth error (``decision.obstacles.depth_rel_sigma`` = None) taken from
+        the depth back-end's error model (``ttclab.depth.relative_error``); unchanged when it is set."""
+        if self.decision.obstacles.depth_rel_sigma is not None:
+            return self
+        from ttclab.depth import relative_error
+
+        sigma = relative_error(self.depth, self.depth_conf)
+        return self.replace(**{"decision.obstacles.depth_rel_sigma": sigma})
+
     def digest(self) -> str:
         """Short hash of the result-determining fields (progress/chunking/caching excluded)."""
         d = self.to_dict()

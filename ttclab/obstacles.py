@@ -57,6 +57,8 @@ class ObstacleConfig:
         alarm_probability: frame alarm when P(TTC < alarm TTC) of the most threatening obstacle exceeds it.
         depth_rel_sigma: relative depth noise of the depth back-end: it enters every track's η error
             (η ∝ 1 / r_z) and replaces the least-squares error when the fit has no residual (2 samples).
+            None: the back-end's own error model (``ttclab.depth.relative_error``), filled in by the
+            pipeline (``PipelineConfig.with_depth_error_model``).
         min_sigma: floor of a track's η standard error (1/s): no single track is infinitely certain.
         robust_k: members whose η is more than this many standard errors from the obstacle's estimate are
             down-weighted (Huber weights), so a few wrong tracks inside an obstacle do not decide.
@@ -73,7 +75,7 @@ class ObstacleConfig:
     front_quantile: float = 0.3
     min_front: int = 3
     alarm_probability: float = 0.5
-    depth_rel_sigma: float = 0.05
+    depth_rel_sigma: float | None = 0.05
     min_sigma: float = 0.02
     robust_k: float = 2.5
     min_tracks: int = 2
@@ -91,6 +93,10 @@ class ObstacleConfig:
             )
         if not (0 <= self.depth_common <= 1 and 0 <= self.expansion_common <= 1):
             raise ValueError("ObstacleConfig.depth_common and expansion_common must be in [0, 1]")
+        if self.depth_rel_sigma is not None and not self.depth_rel_sigma >= 0:
+            raise ValueError(
+                f"ObstacleConfig.depth_rel_sigma must be >= 0 or None, got {self.depth_rel_sigma}"
+            )
         if self.min_front < 1 or self.min_sigma <= 0 or self.robust_k <= 0 or self.min_tracks < 1:
             raise ValueError("ObstacleConfig: min_front >= 1, min_sigma > 0, robust_k > 0, min_tracks >= 1")
 
@@ -211,6 +217,11 @@ def inverse_ttc_from_depth(
     Returns:
         (η (M,), σ (M,)); NaN where the position or velocity is not finite.
     """
+    if conf.depth_rel_sigma is None:
+        raise ValueError(
+            "ObstacleConfig.depth_rel_sigma is None (the depth back-end's error model): resolve it with "
+            "PipelineConfig.with_depth_error_model() before deciding"
+        )
     z = position[:, 2]
     with np.errstate(invalid="ignore", divide="ignore"):
         eta = -velocity[:, 2] / z

@@ -36,6 +36,7 @@ from ttclab import __version__
 from ttclab.caches import FeatureCache, depth_backend, sequence_identity
 from ttclab.config import PipelineConfig
 from ttclab.decision import decide_frame, no_estimate
+from ttclab.depth import relative_error
 from ttclab.egomotion import check_rotation, relative_rotation
 from ttclab.expansion import optical_expansion
 from ttclab.features import Features, make_frontend, match_to_history
@@ -167,7 +168,9 @@ def _load_state(work: Path, conf: PipelineConfig, config_digest: str) -> _State 
 
 class _Runner:
     def __init__(self, conf: PipelineConfig, seq):
+        conf = conf.with_depth_error_model()  # the decision's depth error from the depth back-end
         self.conf = conf
+        self.depth_rel_error = relative_error(conf.depth, conf.depth_conf)
         self.seq = seq
         self.frontend = make_frontend(conf.frontend, conf.features)
         self.depth = depth_backend(conf, seq)
@@ -265,8 +268,9 @@ class _Runner:
             sba_res = solve_window(win.points_cam, win.mask, conf.sba)
             if conf.translation_refinement and sba_res.ok:  # centres from bearings, not per-frame depth
                 sba_res = refine_poses(
-                    sba_res, win.uv, win.mask, self.K, self.dist, conf.reprojection, points_cam=win.points_cam
-                )
+                    sba_res, win.uv, win.mask, self.K, self.dist, conf.reprojection,
+                    points_cam=win.points_cam, depth_rel_error=self.depth_rel_error,
+                )  # fmt: skip
         ms["sba"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()

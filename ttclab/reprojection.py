@@ -1,4 +1,4 @@
-"""Camera translations from the keypoints' bearings: a motion-only refinement after the scaled BA.
+"""Camera poses from the keypoints' bearings: a motion-only refinement after the scaled BA.
 
 The scaled bundle adjustment (:mod:`ttclab.sba`) aligns each frame's lifted 3D points, so every camera
 centre inherits that frame's depth error. Two depth errors are common to a whole frame and move the
@@ -17,6 +17,12 @@ the landmarks to their observed rays b_jk,
 a 3 × 3 linear system per frame (translation-only resection with known rotation; Hartley & Zisserman,
 "Multiple View Geometry", 2nd ed., ch. 7 for resection). z_jk (the point's depth in camera k) and Huber
 weights w_jk are updated for a few iterations.
+
+With ``rotation`` the rotations are refined too (:func:`resect_poses`, a motion-only bundle adjustment on
+the same residuals): a rotation error held fixed is absorbed by a sideways centre shift δ·z of far
+points. With ``anchor="current"`` the landmarks are the current frame's lifted points and the earlier
+poses start from the current one, so a BA pose broken by noisy depth at close range is not the start
+(docs/sba.md §9).
 """
 
 from __future__ import annotations
@@ -30,7 +36,9 @@ from ttclab.sba import SBAResult
 
 __all__ = [
     "ReprojectionConfig",
+    "depth_rotation_information",
     "fuse_centres",
+    "fuse_rotations",
     "path_roughness",
     "refine_poses",
     "resect_poses",
@@ -60,6 +68,8 @@ class ReprojectionConfig:
             surface, where noisy depth leaves the 3D–3D rotation tens of degrees off) is not the start.
         max_window_rotation_deg: (anchor "current") a frame whose resected rotation is further than this
             from the current one, or whose median residual exceeds ``huber_px``, keeps the BA's pose.
+        pixel_sigma_px: keypoint noise of the bearings (the information of their rotation, with which it
+            is fused with the BA's: :func:`fuse_rotations`).
     """
 
     iterations: int = 2
@@ -71,15 +81,16 @@ class ReprojectionConfig:
     max_rotation_deg: float = 3.0
     anchor: str = "sba"
     max_window_rotation_deg: float = 30.0
+    pixel_sigma_px: float = 1.0
 
     def __post_init__(self) -> None:
         if self.iterations < 1 or self.min_points < 3:
             raise ValueError("ReprojectionConfig: iterations >= 1 and min_points >= 3")
         if not (self.huber_px > 0 and self.max_shift_rel > 0 and self.max_rotation_deg > 0
-                and self.max_window_rotation_deg > 0):
+                and self.max_window_rotation_deg > 0 and self.pixel_sigma_px > 0):
             raise ValueError(
-                "ReprojectionConfig: huber_px, max_shift_rel, max_rotation_deg and max_window_rotation_deg "
-                "must be > 0"
+                "ReprojectionConfig: huber_px, max_shift_rel, max_rotation_deg, max_window_rotation_deg and "
+                "pixel_sigma_px must be > 0"
             )
         if self.anchor not in ("sba", "current"):
             raise ValueError(f"ReprojectionConfig.anchor must be 'sba' or 'current', got {self.anchor!r}")
@@ -186,8 +197,10 @@ def resect_poses(
         conf: settings (``iterations`` Gauss–Newton steps, ``huber_px``, ``min_points``).
 
     Returns:
-        (R (W, 3, 3), c (W, 3), solved (W,) bool, residual_px (W,) median angular residual in pixels):
-        frames that could not be solved keep ``R0``, ``c0`` (the caller's guards judge the others).
+        (R (W, 3, 3), c (W, 3), solved (W,) bool, residual_px (W,) median angular residual in pixels,
+        info_rot (W, 3, 3) the rotation's information in 1/rad², its centre marginalised, for
+        ``pixel_sigma_px`` of keypoint noise; zero where not solved): frames that could not be solved keep
+        ``R0``, ``c0`` (the caller's guards judge the others).
     """
     from scipy.spatial.transform import Rotation
 
@@ -200,38 +213,95 @@ def resect_poses(
     p = np.nan_to_num(landmarks)
     thr = conf.huber_px / focal_px
     refined = np.zeros(W, bool)
-    eye = np.eye(3)
-    for _ in range(conf.iterations + 1):  # one step more than the translation-only solver: it is non-linear
+    info = np.zeros((W, 6, 6))
+    # an orthonormal basis (e1, e2) of the plane normal to each ray: the residual is (e1·y, e2·y) / z,
+    # the angular offset of the landmark from its ray, with rows (e × y, −e) of the Jacobian (e·(y × δ) =
+    # δ·(e × y)); b_z > 0, so b × x̂ never vanishes
+    e1 = np.zeros_like(b)
+    e1[..., 1], e1[..., 2] = b[..., 2], -b[..., 1]
+    e1 /= np.linalg.norm(e1, axis=2, keepdims=True)
+    e2 = np.cross(b, e1)
+    e = np.stack([e1, e2], axis=2)  # (W, M, 2, 3)
+    for it in range(conf.iterations + 2):  # one step more than the translation-only solver: non-linear
         y = (p[None] - c[:, None, :]) @ R  # (W, M, 3): R_kᵀ (p_j − c_k)
         z = y[..., 2]
         ok = use & (z > 1e-3)
         zs = np.where(ok, z, 1.0)
-        Py = y - b * np.einsum("wmi,wmi->wm", b, y)[..., None]  # the part of y off the observed ray
-        ang = np.linalg.norm(Py, axis=2) / zs
+        r = np.einsum("wmai,wmi->wma", e, y)  # (W, M, 2)
+        ang = np.sqrt(r[..., 0] ** 2 + r[..., 1] ** 2) / zs
+        if it == conf.iterations + 1:
+            break  # the last pass only evaluates the residuals of the final poses
         w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / (zs * zs), 0.0)
-        J = np.empty((W, M, 3, 6))
-        J[..., 0, 0], J[..., 0, 1], J[..., 0, 2] = 0.0, -y[..., 2], y[..., 1]  # [y]×
-        J[..., 1, 0], J[..., 1, 1], J[..., 1, 2] = y[..., 2], 0.0, -y[..., 0]
-        J[..., 2, 0], J[..., 2, 1], J[..., 2, 2] = -y[..., 1], y[..., 0], 0.0
-        J[..., 3:] = -eye
-        J -= b[..., :, None] * np.einsum("wma,wmaj->wmj", b, J)[..., None, :]  # P J
-        wJ = w[..., None, None] * J
-        H = np.einsum("wmai,wmaj->wij", wJ, J)
-        g = np.einsum("wmai,wma->wi", wJ, Py)
+        Y = y[:, :, None, :]
+        J = np.empty((W, M, 2, 6))
+        J[..., 0] = e[..., 1] * Y[..., 2] - e[..., 2] * Y[..., 1]  # e × y
+        J[..., 1] = e[..., 2] * Y[..., 0] - e[..., 0] * Y[..., 2]
+        J[..., 2] = e[..., 0] * Y[..., 1] - e[..., 1] * Y[..., 0]
+        J[..., 3:] = -e
+        J = J.reshape(W, 2 * M, 6)
+        wJt = (J * np.repeat(w, 2, axis=1)[..., None]).transpose(0, 2, 1)
+        H = wJt @ J  # the per-frame normal equations as batched matrix products
+        g = (wJt @ r.reshape(W, 2 * M, 1))[..., 0]
         ev = np.linalg.eigvalsh(H)
         good = (ok.sum(axis=1) >= conf.min_points) & (ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300))
         if not good.any():
             break
+        info = H
         step = np.linalg.solve(H[good], -g[good][..., None])[..., 0]
         c[good] += np.einsum("wab,wb->wa", R[good], step[:, 3:])
         R[good] = R[good] @ Rotation.from_rotvec(step[:, :3]).as_matrix()
         refined = good
-    y = (p[None] - c[:, None, :]) @ R
-    ok = use & (y[..., 2] > 1e-3)
-    off = y - b * np.einsum("wmi,wmi->wm", b, y)[..., None]
-    ang = np.linalg.norm(off, axis=2) / np.where(ok, y[..., 2], 1.0)
     resid_px = np.array([np.median(a[o]) * focal_px if o.any() else np.inf for a, o in zip(ang, ok)])
-    return R, c, refined, resid_px
+    # the rotation's information with the centre marginalised (Schur complement), in 1/rad² for
+    # pixel_sigma_px of keypoint noise (H holds the angular residuals' normal equations)
+    Hrr, Hrt, Htt = info[:, :3, :3], info[:, :3, 3:], info[:, 3:, 3:]
+    info_rot = np.zeros((W, 3, 3))
+    if refined.any():
+        k = refined
+        info_rot[k] = Hrr[k] - Hrt[k] @ np.linalg.solve(Htt[k], np.swapaxes(Hrt[k], 1, 2))
+        info_rot[k] *= (focal_px / conf.pixel_sigma_px) ** 2
+    return R, c, refined, resid_px, info_rot
+
+
+def depth_rotation_information(points_cam: np.ndarray, use: np.ndarray, depth_rel_error: float) -> np.ndarray:
+    """(W, 3, 3) information (1/rad²) of each frame's rotation from 3D–3D alignment of its lifted points.
+
+    Each observation q_jk is taken as isotropically noisy with σ = ``depth_rel_error`` · z_jk in both the
+    frame and the landmark (the BA's inverse-depth² weights assume the same), and the translation is
+    marginalised: I_k = Σ_j w_j [q̃_jk]×ᵀ [q̃_jk]×, w_j = 1 / (2 σ²), q̃ = q − q̄_w. A flat, distant or
+    sparse point set gives little information; exact depth (error → 0) gives a lot.
+    """
+    q = np.nan_to_num(np.asarray(points_cam, np.float64)).transpose(1, 0, 2)  # (W, M, 3)
+    u = np.asarray(use, bool).T
+    z = np.where(u, q[..., 2], 1.0)
+    w = np.where(u & (z > 0), 0.5 / (max(depth_rel_error, 1e-6) * z) ** 2, 0.0)
+    ws = np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
+    qc = q - (np.einsum("wm,wmi->wi", w, q) / ws)[:, None, :]
+    # [a]×ᵀ[a]× = |a|² I − a aᵀ
+    sq = np.einsum("wm,wmi,wmi->w", w, qc, qc)
+    outer = np.einsum("wm,wmi,wmj->wij", w, qc, qc)
+    return sq[:, None, None] * np.eye(3) - outer
+
+
+def fuse_rotations(R_depth: np.ndarray, R_bearing: np.ndarray, info_depth: np.ndarray,
+                   info_bearing: np.ndarray) -> np.ndarray:
+    """Information-weighted blend of the BA's and the bearings' rotations, per frame.
+
+    With δ_b = Log(R_d,kᵀ R_b,k) in camera k's axes: R_k = R_d,k Exp((I_d + I_b)⁻¹ I_b δ_b), the
+    minimum of the two Gaussian rotation errors' sum. Frames whose summed information is singular keep the
+    bearings' rotation.
+    """
+    from scipy.spatial.transform import Rotation
+
+    Rd, Rb = np.asarray(R_depth, np.float64), np.asarray(R_bearing, np.float64)
+    delta = Rotation.from_matrix(np.einsum("wba,wbc->wac", Rd, Rb)).as_rotvec()
+    total = np.asarray(info_depth, np.float64) + np.asarray(info_bearing, np.float64)
+    ok = np.linalg.eigvalsh(total)[:, 0] > 1e-9 * np.maximum(np.linalg.eigvalsh(total)[:, -1], 1e-300)
+    out = Rb.copy()
+    if ok.any():
+        step = np.linalg.solve(total[ok], (np.asarray(info_bearing)[ok] @ delta[ok][..., None]))[..., 0]
+        out[ok] = Rd[ok] @ Rotation.from_rotvec(step).as_matrix()
+    return out
 
 
 def _rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
@@ -248,6 +318,7 @@ def refine_poses(
     dist: np.ndarray | None = None,
     conf: ReprojectionConfig | None = None,
     points_cam: np.ndarray | None = None,
+    depth_rel_error: float | None = None,
 ) -> SBAResult:
     """The BA result with its camera centres (and, with ``conf.rotation``, rotations) re-estimated from the
     inlier tracks' bearings.
@@ -260,6 +331,9 @@ def refine_poses(
         conf: settings.
         points_cam: (M, W, 3) the window's lifted points (camera axes); needed by ``anchor="current"``
             (without them the BA's landmarks are the anchor).
+        depth_rel_error: the depth back-end's relative error (``ttclab.depth.relative_error``); with it the
+            anchored rotations are fused with the BA's by their information (:func:`fuse_rotations`),
+            without it the bearings' rotations are taken.
 
     Returns:
         a copy of ``sba`` with ``t`` replaced by the bearings' centres, blended with the SBA's by their
@@ -289,14 +363,22 @@ def refine_poses(
         landmarks = np.where(here[:, None], (sba.s[-1] * q) @ sba.R[-1].T + sba.t[-1], np.nan)
         R_init = np.broadcast_to(sba.R[-1], sba.R.shape).copy()
         c_init = np.broadcast_to(sba.t[-1], sba.t.shape).copy()
-        R, c, solved, resid = resect_poses(rays, use & here[:, None], landmarks, R_init, c_init, f, conf)
+        anchored = use & here[:, None]
+        R, c, solved, resid, info_b = resect_poses(rays, anchored, landmarks, R_init, c_init, f, conf)
         turn = _rotation_angle_deg(R_init, R)
         good = solved & (resid <= conf.huber_px) & (turn <= conf.max_window_rotation_deg)
         good[-1] = False  # the current frame fits its own landmarks exactly: its pose is the BA's
         R[~good], c[~good] = sba.R[~good], sba.t[~good]
+        if depth_rel_error is not None and good.any():
+            # the BA's rotation where the depth fixes it better (exact depth, a flat wall), the bearings'
+            # where they do (noisy depth, far points); then the centres that go with those rotations
+            info_d = depth_rotation_information(points_cam, anchored, depth_rel_error)
+            R[good] = fuse_rotations(sba.R[good], R[good], info_d[good], info_b[good])
+            c_fit, fitted = resect_translations(rays, anchored, landmarks, R, c, f, conf)
+            c[good & fitted] = c_fit[good & fitted]
         landmarks = np.where(here[:, None], landmarks, sba.landmarks)
     elif conf.rotation:
-        R, c, solved, _ = resect_poses(rays, use, sba.landmarks, sba.R, sba.t, f, conf)
+        R, c, solved, _, _ = resect_poses(rays, use, sba.landmarks, sba.R, sba.t, f, conf)
         seen = use.any(axis=1)
         ranges = np.linalg.norm(sba.landmarks[seen] - sba.t[-1], axis=1)
         depth_scale = float(np.median(ranges)) if len(ranges) else 0.0

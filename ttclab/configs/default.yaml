@@ -43,7 +43,8 @@ decision:
   velocity_estimator: window       # least-squares line over the window ("filter": per-track Kalman, an ablation)
   obstacles:
     alarm_probability: 0.7         # alarm when P(TTC < 1 s) of the most threatening obstacle exceeds this
-    depth_rel_sigma: 0.1           # relative depth error of a monocular network (simulated-monocular level 1)
+    depth_rel_sigma: null          # the depth back-end's error model (ttclab.depth.relative_error): 0.1 for a
+                                   # monocular network (simulated-monocular level 1), 0.02 for sensor depth
     min_tracks: 3                  # an obstacle is at least 3 tracks / depth points
   min_support: 1                   # (kth rule only: frame TTC = k-th smallest track TTC)
   velocity_confidence_k: 0.0       # (kth rule only: closing speed's k-sigma lower bound)

@@ -65,6 +65,7 @@ from ttclab.depth.base import (
     UniDepthConfig,
     fill_small_holes,
     make_depth_backend,
+    relative_error,
     splat_depth,
 )
 from ttclab.depth.cache import CachedDepth, DepthCache, precompute
@@ -107,6 +108,7 @@ __all__ = [
     "main",
     "make_depth_backend",
     "precompute",
+    "relative_error",
     "splat_depth",
     "uncertainty_to_weight",
 ]

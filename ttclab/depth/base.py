@@ -36,6 +36,7 @@ __all__ = [
     "UniDepthConfig",
     "fill_small_holes",
     "make_depth_backend",
+    "relative_error",
     "splat_depth",
 ]
 
@@ -501,3 +502,35 @@ def make_depth_backend(name: str, conf: DepthConfig | None = None) -> DepthBacke
     if name not in BACKENDS:
         raise DepthError(f"unknown depth back-end {name!r}; choose one of {sorted(BACKENDS)}")
     return BACKENDS[name](conf if conf is not None else DepthConfig())
+
+
+# relative depth error σ_z / z of each back-end (the decision's error model, ``relative_error``)
+_SENSOR_REL_ERROR = 0.02  # LiDAR / Kinect depth at a few metres: 1–2 % (Kinect: σ_z ≈ 1.5 cm at 2 m)
+_STEREO_REL_ERROR = 0.05  # SGBM at M3ED's OVC baseline: quarter-pixel disparity noise at ~5 m
+_NETWORK_REL_ERROR = 0.10  # zero-shot metric networks outdoors: AbsRel 0.07–0.10 (SimulatedMonocularConfig)
+
+
+def relative_error(name: str, conf: DepthConfig | None = None) -> float:
+    """The relative depth error σ_z / z of a back-end: the measurement noise of the TTC stage's error model.
+
+    ``sensor`` 0.02, ``stereo-sgbm`` 0.05, the learned networks 0.10 (their published AbsRel),
+    ``simulated-monocular`` 0.10 × its level (floored at the sensor's), ``cache`` that of its inner
+    back-end (a read-only cache of unknown origin: a network's).
+
+    Args:
+        name: a back-end name (``BACKENDS``).
+        conf: the configuration (its ``simulated.level`` and ``cache.inner``).
+    """
+    conf = conf if conf is not None else DepthConfig()
+    if name not in BACKENDS:
+        raise DepthError(f"unknown depth back-end {name!r}; choose one of {sorted(BACKENDS)}")
+    if name == "sensor":
+        return _SENSOR_REL_ERROR
+    if name == "stereo-sgbm":
+        return _STEREO_REL_ERROR
+    if name == "simulated-monocular":
+        return max(_NETWORK_REL_ERROR * float(conf.simulated.level), _SENSOR_REL_ERROR)
+    if name == "cache":
+        inner = conf.cache.inner
+        return relative_error(inner, conf) if inner not in (None, "cache") else _NETWORK_REL_ERROR
+    return _NETWORK_REL_ERROR
