@@ -1,5 +1,5 @@
-"""``ttclab.reprojection``: camera centres from bearings with known rotations and landmarks (analytic
-windows: the truth is the generator's poses)."""
+"""``ttclab.reprojection``: camera poses from bearings with known landmarks, and their fusion with the
+BA's (analytic windows: the truth is the generator's poses; hand-worked information matrices)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,9 @@ from scipy.spatial.transform import Rotation
 from ttclab.geometry import project_points
 from ttclab.reprojection import (
     ReprojectionConfig,
+    depth_rotation_information,
     fuse_centres,
+    fuse_rotations,
     path_roughness,
     refine_poses,
     resect_poses,
@@ -124,6 +126,26 @@ def test_anchored_refinement_repairs_a_broken_ba_rotation():
     # the anchor held the BA's landmarks for the current frame: each still projects onto its ray there
     y = (got.landmarks - got.t[-1]) @ got.R[-1]
     np.testing.assert_allclose(y[:, :2] / y[:, 2:], _rays(uv[:, -1]), atol=1e-9)
+
+
+def test_depth_rotation_information_hand_worked():
+    """Two points at (±1, 0, 2) m with 10 % depth error: centred ±x̂, [x̂]×ᵀ[x̂]× = diag(0, 1, 1) each and
+    w = 1 / (2 (0.1 · 2)²) = 12.5, so I = 25 · diag(0, 1, 1) (no information about a turn about x̂)."""
+    q = np.array([[[1.0, 0.0, 2.0]], [[-1.0, 0.0, 2.0]]])  # (M=2, W=1, 3)
+    info = depth_rotation_information(q, np.ones((2, 1), bool), 0.1)
+    np.testing.assert_allclose(info[0], 25.0 * np.diag([0.0, 1.0, 1.0]), atol=1e-12)
+
+
+def test_rotation_fusion_weights_by_information():
+    Rd = np.stack([np.eye(3)] * 3)
+    Rb = Rotation.from_rotvec([[0, 0.02, 0]] * 3).as_matrix()
+    info = np.eye(3) * 100.0
+    info_d = np.stack([info, np.zeros((3, 3)), info])
+    info_b = np.stack([info, info, np.zeros((3, 3))])
+    got = Rotation.from_matrix(fuse_rotations(Rd, Rb, info_d, info_b)).as_rotvec()
+    np.testing.assert_allclose(got[0], [0, 0.01, 0], atol=1e-12)  # equal information: half-way
+    np.testing.assert_allclose(got[1], [0, 0.02, 0], atol=1e-12)  # no depth information: the bearings'
+    np.testing.assert_allclose(got[2], [0, 0.0, 0], atol=1e-12)  # no bearing information: the BA's
 
 
 def test_config_is_validated():

@@ -168,10 +168,8 @@ def _load_state(work: Path, conf: PipelineConfig, config_digest: str) -> _State 
 
 class _Runner:
     def __init__(self, conf: PipelineConfig, seq):
-        conf = conf.with_depth_error_model()  # the decision's depth error from the depth back-end
-        self.conf = conf
-        self.depth_rel_error = relative_error(conf.depth, conf.depth_conf)
-        self.seq = seq
+        self.conf = conf = conf.with_depth_error_model()  # the decision's depth error from the back-end
+        self.depth_rel_error, self.seq = relative_error(conf.depth, conf.depth_conf), seq
         self.frontend = make_frontend(conf.frontend, conf.features)
         self.depth = depth_backend(conf, seq)
         self.fcache = None
@@ -266,11 +264,9 @@ class _Runner:
         t = time.perf_counter()
         if conf.decision.use_sba and win.n_tracks:
             sba_res = solve_window(win.points_cam, win.mask, conf.sba)
-            if conf.translation_refinement and sba_res.ok:  # centres from bearings, not per-frame depth
-                sba_res = refine_poses(
-                    sba_res, win.uv, win.mask, self.K, self.dist, conf.reprojection,
-                    points_cam=win.points_cam, depth_rel_error=self.depth_rel_error,
-                )  # fmt: skip
+            if conf.translation_refinement and sba_res.ok:  # poses from bearings, not per-frame depth
+                sba_res = refine_poses(sba_res, win.uv, win.mask, self.K, self.dist, conf.reprojection,
+                                       points_cam=win.points_cam, depth_rel_error=self.depth_rel_error)
         ms["sba"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()

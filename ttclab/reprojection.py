@@ -296,7 +296,8 @@ def fuse_rotations(R_depth: np.ndarray, R_bearing: np.ndarray, info_depth: np.nd
     Rd, Rb = np.asarray(R_depth, np.float64), np.asarray(R_bearing, np.float64)
     delta = Rotation.from_matrix(np.einsum("wba,wbc->wac", Rd, Rb)).as_rotvec()
     total = np.asarray(info_depth, np.float64) + np.asarray(info_bearing, np.float64)
-    ok = np.linalg.eigvalsh(total)[:, 0] > 1e-9 * np.maximum(np.linalg.eigvalsh(total)[:, -1], 1e-300)
+    ev = np.linalg.eigvalsh(total)
+    ok = ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300)
     out = Rb.copy()
     if ok.any():
         step = np.linalg.solve(total[ok], (np.asarray(info_bearing)[ok] @ delta[ok][..., None]))[..., 0]
