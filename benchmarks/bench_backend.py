@@ -67,12 +67,14 @@ def measure(preset: str, args) -> dict:
 
     from ttclab.config import PipelineConfig
     from ttclab.decision import decide_frame
+    from ttclab.depth import relative_error
     from ttclab.expansion import optical_expansion
     from ttclab.reprojection import refine_poses
     from ttclab.sba import solve_window
     from ttclab.tracking import TrackManager
 
     be = PipelineConfig.preset(preset).with_depth_error_model()
+    depth_rel_error = relative_error(be.depth, be.depth_conf)  # as the pipeline: rotations fused
     tconf = dataclasses.replace(be.tracking, window=args.window, min_observations=None)
     tm = TrackManager(tconf)
     rows = []
@@ -85,7 +87,8 @@ def measure(preset: str, args) -> dict:
         t2 = time.perf_counter()
         res = solve_window(win.points_cam, win.mask, be.sba) if win.n_tracks else None
         if be.translation_refinement and res is not None and res.ok:
-            res = refine_poses(res, win.uv, win.mask, K, None, be.reprojection, points_cam=win.points_cam)
+            res = refine_poses(res, win.uv, win.mask, K, None, be.reprojection, points_cam=win.points_cam,
+                               depth_rel_error=depth_rel_error)
         t3 = time.perf_counter()
         exp = None
         if be.decision.use_expansion and be.decision.alarm_rule == "obstacle" and win.n_tracks:
