@@ -161,7 +161,7 @@ def resect_translations(
 
 
 def _unit_rays(rays: np.ndarray) -> np.ndarray:
-    """(M, W, 2) normalised observations → (W, M, 3) unit rays (frame-first; NaN rows become zeros' ray)."""
+    """(M, W, 2) normalised observations → (W, M, 3) unit rays (frame-first; a missing one is the axis ray)."""
     M, W, _ = rays.shape
     b = np.ones((W, M, 3))
     b[..., :2] = np.nan_to_num(rays).transpose(1, 0, 2)
@@ -176,7 +176,7 @@ def resect_poses(
     c0: np.ndarray,
     focal_px: float,
     conf: ReprojectionConfig | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Camera rotations and centres from bearings to known landmarks (motion-only bundle adjustment).
 
     Why: the SBA's rotations rest on 3D–3D alignment of noisy depths. A rotation error δ of a few tenths
