@@ -161,7 +161,7 @@ def resect_translations(
 
 
 def _unit_rays(rays: np.ndarray) -> np.ndarray:
-    """(M, W, 2) normalised observations → (W, M, 3) unit rays (frame-first; a missing one is the axis ray)."""
+    """(M, W, 2) normalised observations → (W, M, 3) unit rays (frame-first; missing: the axis ray)."""
     M, W, _ = rays.shape
     b = np.ones((W, M, 3))
     b[..., :2] = np.nan_to_num(rays).transpose(1, 0, 2)
