@@ -18,6 +18,8 @@ from ttclab.geometry import (
     relative_positions_from_poses,
     relative_trajectories,
     simulate_depth_noise_ttc,
+    so3_exp,
+    so3_log,
     time_to_collision,
 )
 
@@ -194,3 +196,14 @@ def test_least_squares_fit_is_velocity_and_standard_error(n):
     from ttclab.geometry import _sum_samples
 
     assert _sum_samples(r).tobytes() == r.sum(axis=1).tobytes()  # numpy's own order, zeros' signs too
+
+
+def test_pin_so3_exp_right_hand_and_matches_scipy():
+    # a quarter turn about +z takes x̂ to ŷ (right-handed); tiny, zero and near-π angles included
+    assert np.allclose(so3_exp(np.array([[0.0, 0.0, np.pi / 2]]))[0] @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+    rng = np.random.default_rng(4)
+    v = np.concatenate([rng.normal(0, 0.8, (50, 3)), rng.normal(0, 1e-10, (3, 3)), np.zeros((1, 3))])
+    v[:4] *= (np.pi - 1e-6) / np.linalg.norm(v[:4], axis=1, keepdims=True)
+    R = Rotation.from_rotvec(v).as_matrix()
+    assert np.allclose(so3_exp(v), R, atol=1e-12)
+    assert np.allclose(so3_log(R), Rotation.from_matrix(R).as_rotvec(), atol=1e-9)

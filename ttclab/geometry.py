@@ -245,6 +245,37 @@ def _slope(w, n, dt, rc, sxx) -> np.ndarray:
     return v
 
 
+def so3_exp(rotvec: np.ndarray) -> np.ndarray:
+    """(N, 3) rotation vectors (rad) → (N, 3, 3) rotation matrices (Rodrigues' formula)."""
+    v = np.asarray(rotvec, np.float64)
+    th = np.linalg.norm(v, axis=1)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ths) / ths)
+    bb = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / (ths * ths))
+    Kx = np.zeros((len(v), 3, 3))
+    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    Kx = Kx - Kx.transpose(0, 2, 1)
+    return np.eye(3) + a[:, None, None] * Kx + bb[:, None, None] * (Kx @ Kx)
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """(N, 3, 3) rotation matrices → (N, 3) rotation vectors (rad), the inverse of :func:`so3_exp`."""
+    R = np.asarray(R, np.float64)
+    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    th = np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+    s = np.sin(th)
+    # θ / (2 sin θ) → 1/2 at θ → 0; near π the skew part vanishes and the axis is read from R + I instead
+    scale = np.where(th < 1e-6, 0.5 + th**2 / 12.0, th / (2.0 * np.where(s > 1e-12, s, 1.0)))
+    out = scale[:, None] * vee
+    near_pi = th > np.pi - 1e-3
+    if near_pi.any():
+        from scipy.spatial.transform import Rotation
+
+        out[near_pi] = Rotation.from_matrix(R[near_pi]).as_rotvec()
+    return out
+
+
 def closest_point_of_approach(r: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Closest point of approach of a point moving at constant relative velocity.
 

@@ -31,7 +31,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ttclab.geometry import undistort_normalised
+from ttclab.geometry import so3_exp, so3_log, undistort_normalised
 from ttclab.sba import SBAResult
 
 __all__ = [
@@ -127,7 +127,7 @@ def resect_translations(
     # frame-first layout (W, M, 3): the per-frame sums below are batched matrix products
     b = _unit_rays(rays)
     p = np.nan_to_num(landmarks)
-    pk = p[None] @ R  # (W, M, 3): R_kᵀ p_j, the landmarks in camera k's axes
+    pk = (p @ np.concatenate(R, axis=1)).reshape(M, W, 3).transpose(1, 0, 2)  # (W, M, 3): R_kᵀ p_j
     bp = np.einsum("wmi,wmi->wm", b, pk)
     c = np.asarray(c0, np.float64).copy()
     thr = conf.huber_px / focal_px
@@ -135,7 +135,7 @@ def resect_translations(
     eye = np.eye(3)
     # in camera k's axes (P = I − b̂b̂ᵀ, y = R_kᵀ(p − c_k)): Σ w P y = 0 ⇔ (R_k S_k R_kᵀ) c_k = R_k Σ w P R_kᵀ p
     for _ in range(conf.iterations):
-        y = pk - (c[:, None, :] @ R)  # (W, M, 3)
+        y = pk - np.einsum("wi,wij->wj", c, R)[:, None, :]  # (W, M, 3)
         z = y[..., 2]
         ok = use & (z > 1e-3)
         zs = np.where(ok, z, 1.0)
@@ -202,8 +202,6 @@ def resect_poses(
         ``pixel_sigma_px`` of keypoint noise; zero where not solved): frames that could not be solved keep
         ``R0``, ``c0`` (the caller's guards judge the others).
     """
-    from scipy.spatial.transform import Rotation
-
     conf = conf or ReprojectionConfig()
     M, W, _ = rays.shape
     R = np.asarray(R0, np.float64).copy()
@@ -214,34 +212,45 @@ def resect_poses(
     thr = conf.huber_px / focal_px
     refined = np.zeros(W, bool)
     info = np.zeros((W, 6, 6))
-    # an orthonormal basis (e1, e2) of the plane normal to each ray: the residual is (e1·y, e2·y) / z,
-    # the angular offset of the landmark from its ray, with rows (e × y, −e) of the Jacobian (e·(y × δ) =
-    # δ·(e × y)); b_z > 0, so b × x̂ never vanishes
-    e1 = np.zeros_like(b)
-    e1[..., 1], e1[..., 2] = b[..., 2], -b[..., 1]
-    e1 /= np.linalg.norm(e1, axis=2, keepdims=True)
-    e2 = np.cross(b, e1)
-    e = np.stack([e1, e2], axis=2)  # (W, M, 2, 3)
+    eye = np.eye(3)
+    # The residual is P y / z with P = I − b bᵀ (the landmark's angular offset from its ray; in any
+    # tangent basis (e1, e2) of the ray its Jacobian rows are (e_a × y, −e_a)). Summed over the basis,
+    # the normal equations need only per-frame moments of y, q = y × b and b:
+    #   H_δδ = Σ w (|y|² I − y yᵀ − q qᵀ),  H_δd = Σ w ([y]× − q bᵀ),  H_dd = Σ w P,
+    #   g_δ = Σ w (b·y) q,                  g_d = −Σ w (y − (b·y) b),
+    # all read from one batched product of F = [y, q, b, b·y, 1] with itself.
+    F = np.empty((W, M, 11))
+    F[..., 6:9] = b
+    F[..., 10] = 1.0
     for it in range(conf.iterations + 2):  # one step more than the translation-only solver: non-linear
-        y = (p[None] - c[:, None, :]) @ R  # (W, M, 3): R_kᵀ (p_j − c_k)
+        # R_kᵀ (p_j − c_k) for every frame from one (M, 3) × (3, 3W) product
+        y = (p @ np.concatenate(R, axis=1)).reshape(M, W, 3).transpose(1, 0, 2)
+        y = y - np.einsum("wi,wij->wj", c, R)[:, None, :]
         z = y[..., 2]
         ok = use & (z > 1e-3)
         zs = np.where(ok, z, 1.0)
-        r = np.einsum("wmai,wmi->wma", e, y)  # (W, M, 2)
-        ang = np.sqrt(r[..., 0] ** 2 + r[..., 1] ** 2) / zs
+        F[..., 0:3] = y
+        q = F[..., 3:6]
+        q[..., 0] = y[..., 1] * b[..., 2] - y[..., 2] * b[..., 1]
+        q[..., 1] = y[..., 2] * b[..., 0] - y[..., 0] * b[..., 2]
+        q[..., 2] = y[..., 0] * b[..., 1] - y[..., 1] * b[..., 0]
+        ang = np.sqrt(np.einsum("wmi,wmi->wm", q, q)) / zs
         if it == conf.iterations + 1:
             break  # the last pass only evaluates the residuals of the final poses
         w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / (zs * zs), 0.0)
-        Y = y[:, :, None, :]
-        J = np.empty((W, M, 2, 6))
-        J[..., 0] = e[..., 1] * Y[..., 2] - e[..., 2] * Y[..., 1]  # e × y
-        J[..., 1] = e[..., 2] * Y[..., 0] - e[..., 0] * Y[..., 2]
-        J[..., 2] = e[..., 0] * Y[..., 1] - e[..., 1] * Y[..., 0]
-        J[..., 3:] = -e
-        J = J.reshape(W, 2 * M, 6)
-        wJt = (J * np.repeat(w, 2, axis=1)[..., None]).transpose(0, 2, 1)
-        H = wJt @ J  # the per-frame normal equations as batched matrix products
-        g = (wJt @ r.reshape(W, 2 * M, 1))[..., 0]
+        F[..., 9] = np.einsum("wmi,wmi->wm", b, y)
+        S = (F * w[..., None]).transpose(0, 2, 1) @ F  # (W, 11, 11) weighted moments
+        sw, swy = S[:, 10, 10], S[:, 10, 0:3]
+        yx = np.zeros((W, 3, 3))  # [Σ w y]×
+        yx[:, 0, 1], yx[:, 0, 2], yx[:, 1, 2] = -swy[:, 2], swy[:, 1], -swy[:, 0]
+        yx = yx - yx.transpose(0, 2, 1)
+        H = np.empty((W, 6, 6))
+        H[:, :3, :3] = np.trace(S[:, 0:3, 0:3], axis1=1, axis2=2)[:, None, None] * eye - S[:, 0:3, 0:3]
+        H[:, :3, :3] -= S[:, 3:6, 3:6]
+        H[:, :3, 3:] = yx - S[:, 3:6, 6:9]
+        H[:, 3:, :3] = H[:, :3, 3:].transpose(0, 2, 1)
+        H[:, 3:, 3:] = sw[:, None, None] * eye - S[:, 6:9, 6:9]
+        g = np.concatenate([S[:, 9, 3:6], S[:, 9, 6:9] - swy], axis=1)
         ev = np.linalg.eigvalsh(H)
         good = (ok.sum(axis=1) >= conf.min_points) & (ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300))
         if not good.any():
@@ -249,9 +258,14 @@ def resect_poses(
         info = H
         step = np.linalg.solve(H[good], -g[good][..., None])[..., 0]
         c[good] += np.einsum("wab,wb->wa", R[good], step[:, 3:])
-        R[good] = R[good] @ Rotation.from_rotvec(step[:, :3]).as_matrix()
+        R[good] = R[good] @ so3_exp(step[:, :3])
         refined = good
-    resid_px = np.array([np.median(a[o]) * focal_px if o.any() else np.inf for a, o in zip(ang, ok)])
+    # per-frame median of the used residuals: one sort, the unused pushed to the end
+    n_ok = ok.sum(axis=1)
+    srt = np.sort(np.where(ok, ang, np.inf), axis=1) if M else np.full((W, 1), np.inf)
+    lo, hi = np.maximum(n_ok - 1, 0) // 2, n_ok // 2
+    frames = np.arange(W)
+    resid_px = np.where(n_ok > 0, 0.5 * (srt[frames, lo] + srt[frames, np.minimum(hi, max(M - 1, 0))]) * focal_px, np.inf)
     # the rotation's information with the centre marginalised (Schur complement), in 1/rad² for
     # pixel_sigma_px of keypoint noise (H holds the angular residuals' normal equations)
     Hrr, Hrt, Htt = info[:, :3, :3], info[:, :3, 3:], info[:, 3:, 3:]
@@ -291,17 +305,15 @@ def fuse_rotations(R_depth: np.ndarray, R_bearing: np.ndarray, info_depth: np.nd
     minimum of the two Gaussian rotation errors' sum. Frames whose summed information is singular keep the
     bearings' rotation.
     """
-    from scipy.spatial.transform import Rotation
-
     Rd, Rb = np.asarray(R_depth, np.float64), np.asarray(R_bearing, np.float64)
-    delta = Rotation.from_matrix(np.einsum("wba,wbc->wac", Rd, Rb)).as_rotvec()
+    delta = so3_log(np.einsum("wba,wbc->wac", Rd, Rb))
     total = np.asarray(info_depth, np.float64) + np.asarray(info_bearing, np.float64)
     ev = np.linalg.eigvalsh(total)
     ok = ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300)
     out = Rb.copy()
     if ok.any():
         step = np.linalg.solve(total[ok], (np.asarray(info_bearing)[ok] @ delta[ok][..., None]))[..., 0]
-        out[ok] = Rd[ok] @ Rotation.from_rotvec(step).as_matrix()
+        out[ok] = Rd[ok] @ so3_exp(step)
     return out
 
 
