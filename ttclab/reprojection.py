@@ -265,7 +265,8 @@ def resect_poses(
     srt = np.sort(np.where(ok, ang, np.inf), axis=1) if M else np.full((W, 1), np.inf)
     lo, hi = np.maximum(n_ok - 1, 0) // 2, n_ok // 2
     frames = np.arange(W)
-    resid_px = np.where(n_ok > 0, 0.5 * (srt[frames, lo] + srt[frames, np.minimum(hi, max(M - 1, 0))]) * focal_px, np.inf)
+    mid = 0.5 * (srt[frames, lo] + srt[frames, np.minimum(hi, max(M - 1, 0))])
+    resid_px = np.where(n_ok > 0, mid * focal_px, np.inf)
     # the rotation's information with the centre marginalised (Schur complement), in 1/rad² for
     # pixel_sigma_px of keypoint noise (H holds the angular residuals' normal equations)
     Hrr, Hrt, Htt = info[:, :3, :3], info[:, :3, 3:], info[:, 3:, 3:]
