@@ -73,7 +73,9 @@ __all__ = [
     "match_frames",
     "obstacle_runs",
     "obstacles_table",
+    "probability_sweep",
     "ratio",
+    "rethreshold_alarms",
     "table_actions",
     "table_binary",
     "table_confusion",
@@ -561,6 +563,68 @@ def _column_names(run_dirs: list[Path], metas: list[dict], conf: EvalConfig) -> 
     return names
 
 
+def _load_runs(conf: EvalConfig, run_dirs, cache):
+    """(column name, run folder, run.json, predictions, labels) of every run folder."""
+    run_dirs = [Path(p) for p in ([run_dirs] if isinstance(run_dirs, (str, Path)) else run_dirs)]
+    if not run_dirs:
+        raise ValueError("evaluate: no run folders given")
+    metas = [read_run_meta(p) for p in run_dirs]
+    names = _column_names(run_dirs, metas, conf)
+    return [(name, run, meta, load_predictions(run), load_labels(meta["sequence"], conf, cache))
+            for name, run, meta in zip(names, run_dirs, metas)]  # fmt: skip
+
+
+def _match_run(run: Path, meta: dict, pred: pd.DataFrame, labels: pd.DataFrame, conf: EvalConfig):
+    fr = match_frames(pred, labels, conf.alarm_ttc_s)
+    fr["run"] = str(run.resolve())
+    unmatched = int((fr["has_gt"] & ~fr["matched"]).sum())
+    partial_by_request = meta.get("frames_requested", meta.get("n_frames")) != meta.get("n_frames")
+    if unmatched and not partial_by_request:
+        log.warning("%s: %d ground-truth frames have no prediction (run incomplete?)", run, unmatched)
+    return fr
+
+
+def rethreshold_alarms(pred: pd.DataFrame, alarm_probability: float) -> pd.DataFrame:
+    """Predictions with the obstacle rule's alarm re-decided at another ``alarm_probability``.
+
+    A frame alarms when it has an estimate (``min_ttc_s`` not NaN) and its stored P(TTC < alarm TTC)
+    (frames.csv ``p_alarm``) exceeds the threshold, as ``ttclab.decision.obstacle_rule`` decides it; every
+    other column is kept. One run therefore scores every threshold.
+
+    Raises:
+        ValueError: when the predictions have no ``p_alarm`` column or the threshold is not in (0, 1).
+    """
+    if not 0 < alarm_probability < 1:
+        raise ValueError(f"rethreshold_alarms: alarm_probability must be in (0, 1), got {alarm_probability}")
+    if "p_alarm" not in pred:
+        raise ValueError("rethreshold_alarms: the predictions have no p_alarm column (a run of an older "
+                         "ttclab, or frames.csv written by hand); rerun it")  # fmt: skip
+    p = pd.to_numeric(pred["p_alarm"], errors="coerce").to_numpy(np.float64)
+    has_estimate = ~np.isnan(pred["min_ttc_s"].to_numpy(np.float64))
+    return pred.assign(alarm=has_estimate & (np.nan_to_num(p, nan=-1.0) > alarm_probability))
+
+
+def probability_sweep(conf: EvalConfig, run_dirs, thresholds) -> pd.DataFrame:
+    """Precision, recall, F1 and action success at each alarm threshold (:func:`rethreshold_alarms`).
+
+    Returns:
+        DataFrame, one row per threshold: alarm_probability, precision, recall, f1, action_success, tp, fp,
+        fn, obstacles, obstacles_detected.
+    """
+    loaded = _load_runs(conf, run_dirs, conf.label_cache_dir)
+    rows = []
+    for thr in thresholds:
+        per_seq = {name: _match_run(run, meta, rethreshold_alarms(pred, float(thr)), labels, conf)
+                   for name, run, meta, pred, labels in loaded}  # fmt: skip
+        h = evaluate_frames(per_seq, conf).headline()
+        p, r = h["precision"], h["recall"]
+        f1 = 2 * p * r / (p + r) if np.isfinite(p) and np.isfinite(r) and p + r > 0 else float("nan")
+        rows.append({"alarm_probability": float(thr), "precision": p, "recall": r, "f1": f1,
+                     "action_success": h["action_success"], "tp": h["tp"], "fp": h["fp"], "fn": h["fn"],
+                     "obstacles": h["obstacles"], "obstacles_detected": h["obstacles_detected"]})  # fmt: skip
+    return pd.DataFrame(rows)
+
+
 def main(conf: EvalConfig, run_dirs, out_dir: str | Path | None = None) -> EvalResult:
     """Evaluate pipeline runs against ground-truth labels and (if ``out_dir``) write all tables.
 
@@ -572,23 +636,9 @@ def main(conf: EvalConfig, run_dirs, out_dir: str | Path | None = None) -> EvalR
     Returns:
         the EvalResult with every table.
     """
-    run_dirs = [Path(p) for p in ([run_dirs] if isinstance(run_dirs, (str, Path)) else run_dirs)]
-    if not run_dirs:
-        raise ValueError("evaluate: no run folders given")
-    metas = [read_run_meta(p) for p in run_dirs]
-    names = _column_names(run_dirs, metas, conf)
     cache = conf.label_cache_dir or (Path(out_dir) / "labels" if out_dir is not None else None)
-    per_seq = {}
-    for name, run, meta in zip(names, run_dirs, metas):
-        pred = load_predictions(run)
-        labels = load_labels(meta["sequence"], conf, cache)
-        fr = match_frames(pred, labels, conf.alarm_ttc_s)
-        fr["run"] = str(run.resolve())
-        unmatched = int((fr["has_gt"] & ~fr["matched"]).sum())
-        partial_by_request = meta.get("frames_requested", meta.get("n_frames")) != meta.get("n_frames")
-        if unmatched and not partial_by_request:
-            log.warning("%s: %d ground-truth frames have no prediction (run incomplete?)", run, unmatched)
-        per_seq[name] = fr
+    per_seq = {name: _match_run(run, meta, pred, labels, conf)
+               for name, run, meta, pred, labels in _load_runs(conf, run_dirs, cache)}  # fmt: skip
     result = evaluate_frames(per_seq, conf)
     if out_dir is not None:
         write_tables(result, out_dir, conf)
