@@ -13,7 +13,7 @@ information only and never enter the choice; the preset's value (``decision.obst
 in ttclab/configs/default.yaml) is the choice of this script.
 
 Writes benchmarks/results/bench_alarm_probability.json: one row per threshold and scene group (tuning,
-check), with the counts; the chosen threshold in the parameters.
+check), with the counts; the chosen threshold in the meta (`chosen`).
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
             for g, sw in sweeps.items() for _, r in sw.iterrows()]  # fmt: skip
     write_results("bench_alarm_probability", rows, repeats=1, out_dir=args.out,
                   meta={"note": "one run per scene (deterministic); every threshold scored from its p_alarm",
-                        "chosen": chosen, "preset_value": conf.decision.obstacles.alarm_probability,
+                        "chosen": chosen,
                         "scene_set": scene_set, "tuning_seeds": args.tuning_seeds, "depth": args.depth,
                         "check_seeds": args.check_seeds, "seconds": seconds})  # fmt: skip
     return 0

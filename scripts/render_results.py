@@ -452,6 +452,31 @@ def render_pipeline(load: Callable[[str], dict]) -> str:
     return table(head, body, ["---"] + ["-:"] * (len(head) - 1)) + "\n\n" + note + caption(doc)
 
 
+def render_alarm_probability(load: Callable[[str], dict]) -> str:
+    """docs: precision / recall / F1 against the obstacle rule's alarm threshold (tuning vs check)."""
+    doc = load("bench_alarm_probability")
+    meta = doc["meta"]
+    groups = [g for g in ("tuning", "check") if rows(doc, group=g)]
+    body = []
+    for r in rows(doc, group=groups[0]) if groups else []:
+        thr = r["params"]["alarm_probability"]
+        cells = [f"{thr:g}" + (" (chosen)" if thr == meta.get("chosen") else "")]
+        for g in groups:
+            (c,) = rows(doc, group=g, alarm_probability=thr)
+            digits = {"precision": 2, "recall": 2, "f1": 3, "action_success": 2}  # F1 decides: 3 decimals
+            cells += [num(med(c, k), d) for k, d in digits.items()]
+        body.append(cells)
+    head = ["P(TTC < 1 s) >"] + [f"{g} {k}" for g in groups for k in ("P", "R", "F1", "action")]
+    note = (
+        f"`default`, {meta.get('depth')} depth, true-motion labels, every threshold scored from the same "
+        f"runs' stored P(TTC < 1 s). Tuning: forest seed 0 + `{meta.get('scene_set')}` seeds "
+        f"{' '.join(map(str, meta.get('tuning_seeds', [])))}; check (never used for the choice): seeds "
+        f"{' '.join(map(str, meta.get('check_seeds', [])))}; counts pooled over the scenes. Chosen: the "
+        f"highest tuning F1, {meta.get('chosen'):g} (the `default` preset's value). "
+    )
+    return table(head, body, ["---"] + ["-:"] * (len(head) - 1)) + "\n\n" + note + caption(doc)
+
+
 RENDERERS: dict[str, Callable[[Callable[[str], dict]], str]] = {
     "accuracy": render_accuracy,
     "accuracy_full": render_accuracy_full,
@@ -459,6 +484,7 @@ RENDERERS: dict[str, Callable[[Callable[[str], dict]], str]] = {
     "sba": render_sba,
     "benchmarks": render_benchmarks,
     "pipeline": render_pipeline,
+    "alarm_probability": render_alarm_probability,
 }
 
 

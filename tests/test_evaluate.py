@@ -193,3 +193,15 @@ def test_write_tables(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["fn_no_estimate"] == 1 and summary["obstacles"] == 1 and summary["obstacles_detected"] == 1
     assert r"seq\_x" in (tmp_path / "table1_binary.tex").read_text()
+
+
+def test_rethreshold_alarms_counted_by_hand():
+    pred, _ = _frames([0.5] * 4, [0.5, 0.8, 0.7, None], alarm=[1, 0, 0, 0])
+    pred["p_alarm"] = [0.9, 0.6, np.nan, 0.95]  # frame 3: no estimate, so never an alarm
+    assert evaluate.rethreshold_alarms(pred, 0.5)["alarm"].tolist() == [True, True, False, False]
+    assert evaluate.rethreshold_alarms(pred, 0.7)["alarm"].tolist() == [True, False, False, False]
+    assert pred["alarm"].tolist() == [1, 0, 0, 0]  # the input is left as it was
+    with pytest.raises(ValueError, match="in \\(0, 1\\)"):
+        evaluate.rethreshold_alarms(pred, 1.0)
+    with pytest.raises(ValueError, match="no p_alarm column"):
+        evaluate.rethreshold_alarms(pred.drop(columns="p_alarm"), 0.5)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -91,7 +92,7 @@ def test_preset_values_pinned():
     assert (d.tracking.min_observations, d.tracking.min_age) == (3, 3)
     assert d.sba.scale_prior_lambda == d.decision.sba.scale_prior_lambda == 1.0
     assert d.decision.alarm_rule == "obstacle" and d.decision.use_expansion and d.decision.dense_depth
-    assert (d.decision.obstacles.alarm_probability, d.decision.obstacles.min_tracks) == (0.7, 3)
+    assert (d.decision.obstacles.alarm_probability, d.decision.obstacles.min_tracks) == (0.6, 3)
     assert (d.depth_sample, d.egomotion_check, d.hybrid_lifting) == ("edge-aware", True, True)
     assert d.features.match_lags == (1, 2) and d.tracking.max_lag == 2 and d.match_filter and d.ground.enabled
     assert d.features.lk_continuation and not p.features.lk_continuation
@@ -100,6 +101,13 @@ def test_preset_values_pinned():
     assert (p.decision.lifting, p.decision.frame, p.decision.min_support) == ("static-landmark", "camera", 1)
     assert (p.decision.alarm_rule, p.depth_sample, p.tracking.min_age) == ("kth", "nearest", None)
     assert not (p.ground.enabled or p.match_filter or p.sba_fallback or p.hybrid_lifting or p.egomotion_check)
+
+
+def test_default_alarm_probability_is_the_benchmarks_choice():
+    # the preset's threshold is the one benchmarks/bench_alarm_probability.py chose on the tuning scenes
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "bench_alarm_probability.json"
+    chosen = json.loads(path.read_text())["meta"]["chosen"]
+    assert PipelineConfig.preset("default").decision.obstacles.alarm_probability == chosen
 
 
 def test_match_lags_beyond_max_lag_rejected():

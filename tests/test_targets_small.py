@@ -9,6 +9,7 @@ that see the pedestrian's own motion.
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -45,3 +46,20 @@ def test_obstacle_detected(quick_runs, preset):
     ob = res.obstacles[res.obstacles["sequence"] == runs[preset].name]
     assert len(ob) >= 1, f"{preset}: the scene has no ground-truth positive run"
     assert ob["detected"].all(), ob.to_string()
+
+
+def test_alarm_threshold_sweep_reproduces_the_runs(quick_runs):
+    # the stored P(TTC < 1 s) re-thresholded at the preset's own value gives back the stored alarms, and
+    # a higher threshold never alarms on more frames
+    runs, _ = quick_runs
+    thr = PipelineConfig.preset("default").decision.obstacles.alarm_probability
+    for run in runs.values():
+        pred = evaluate.load_predictions(run)
+        assert evaluate.rethreshold_alarms(pred, thr)["alarm"].tolist() == pred["alarm"].tolist(), run.name
+    labels = str(next(iter(runs.values())).parents[1] / "labels")  # the fixture's label cache
+    ec = evaluate.EvalConfig(label_source="truth-true", column="run", label_cache_dir=labels)
+    sweep = evaluate.probability_sweep(ec, list(runs.values()), [0.2, thr, 0.9])
+    alarms = (sweep["tp"] + sweep["fp"]).to_numpy()
+    assert (np.diff(alarms) <= 0).all(), sweep.to_string()
+    at_thr = evaluate.main(ec, list(runs.values())).headline()
+    assert (int(sweep["tp"][1]), int(sweep["fp"][1])) == (at_thr["tp"], at_thr["fp"])
