@@ -69,6 +69,7 @@ def measure(preset: str, args) -> dict:
     from ttclab.decision import decide_frame
     from ttclab.depth import relative_error
     from ttclab.expansion import optical_expansion
+    from ttclab.movers import reject_movers
     from ttclab.reprojection import refine_poses
     from ttclab.sba import solve_window
     from ttclab.tracking import TrackManager
@@ -86,6 +87,8 @@ def measure(preset: str, args) -> dict:
         win = tm.window()
         t2 = time.perf_counter()
         res = solve_window(win.points_cam, win.mask, be.sba) if win.n_tracks else None
+        if res is not None and be.movers.applies(depth_rel_error):  # as the pipeline (accurate depth only)
+            res = reject_movers(win.points_cam, win.mask, res, be.sba, be.movers)
         if be.translation_refinement and res is not None and res.ok:
             res = refine_poses(res, win.uv, win.mask, K, None, be.reprojection, points_cam=win.points_cam,
                                depth_rel_error=depth_rel_error)

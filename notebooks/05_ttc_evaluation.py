@@ -117,6 +117,23 @@ fig.tight_layout()
 fig.savefig(FIG_DIR / "05_ttc_timelines.png", dpi=110)
 
 # %% [markdown]
+# ## The alarm threshold
+# `default` alarms when P(TTC < 1 s) of the most threatening obstacle exceeds
+# `decision.obstacles.alarm_probability`. Every frame stores that probability (frames.csv `p_alarm`), so the
+# same runs score every threshold (`evaluate.probability_sweep`). The preset's value was chosen on the
+# tuning scenes by `benchmarks/bench_alarm_probability.py` (highest F1), not on these.
+
+# %%
+chosen = PipelineConfig.preset("default").decision.obstacles.alarm_probability
+thresholds = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9]
+sweep = evaluate.probability_sweep(ec, runs["default"][: len(evals)], thresholds)
+fig, ax = plt.subplots(figsize=(6, 3.4))
+report.plot_probability_sweep(sweep, ax, chosen=chosen, title=f"default, {depth} depth: evaluation scenes")
+fig.tight_layout()
+fig.savefig(FIG_DIR / "05_alarm_threshold.png", dpi=110)
+sweep.round(3)
+
+# %% [markdown]
 # ## Keypoints coloured by status (the paper's figure)
 # On the frame of the default run's first true positive (else its lowest predicted TTC): every keypoint with
 # its `ttclab.tracking.Status` colour (`STATUS_COLOURS`).

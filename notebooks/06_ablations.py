@@ -47,6 +47,7 @@ depth_samples: list = []  # e.g. ["nearest", "edge-aware"]; empty: no sweep
 egomotion_checks: list = []  # ego-motion rotation check, e.g. [False, True]; empty: no sweep
 translation_refinements: list = []  # SBA poses re-estimated from bearings, e.g. [False, True]; empty: no sweep
 pose_refinements: list = []  # what the bearings refine, e.g. ["centres", "poses", "anchored"]; empty: no sweep
+movers: list = []  # drop a rigid mover that carries the SBA (accurate depth only), e.g. [False, True]; empty: no sweep
 frames: int = 0  # frames per scene; 0: all (the wall reaches TTC < 1 s only after ~4 s)
 jobs: int = 2  # parallel processes for scene synthesis and runs
 fig_dir: str = ""  # figure folder; empty: $TTCLAB_FIGURES_DIR, else the repository's figures/
@@ -89,6 +90,7 @@ if full:
     egomotion_checks = egomotion_checks or [False, True]
     translation_refinements = translation_refinements or [False, True]
     pose_refinements = pose_refinements or ["centres", "poses", "anchored"]
+    movers = movers or [False, True]
     frames = 0
     specs = experiments.scene_specs("eval", seeds=(1, 2))  # scene sets: ttclab.experiments
 else:
@@ -128,6 +130,7 @@ sweeps = [
     ("translation_refinement", translation_refinements),  # camera poses from bearings, not per-frame depth
     # ... centres only (the SBA's rotations), rotations too, and anchored on the current frame's points
     ("reprojection.rotation+reprojection.anchor", [POSE_REFINEMENTS[p] for p in pose_refinements]),
+    ("movers.enabled", movers),  # moving obstacles that carry most tracks: the SBA without them
 ]
 tables = []
 for param, values in sweeps:

@@ -105,6 +105,14 @@ def test_ego_velocity_and_dense_candidates_of_a_wall():
     # an undetermined translation (noisy centres): no candidates
     noisy = centres + np.array([[0, 0, 0.3], [0, 0, -0.3], [0, 0, 0.3], [0, 0, -0.3], [0, 0, 0.3]])
     assert dense_candidates(depth, uv, K, None, 20.0, None, GroundConfig(), t, noisy, np.eye(3), 0.3) is None
+    # a track moving on its own at the wall's centre (x = 0, z = 2): its neighbourhood, within
+    # 0.3 + 0.1 · 2 = 0.5 m, is not static world; the grid's pixels are 0.2 m apart on the wall
+    mover = np.array([[0.0, 0.0, 2.0]])
+    kept, _, _ = dense_candidates(depth, uv, K, None, 20.0, None, GroundConfig(), t, centres, np.eye(3), 0.3,
+                                  movers=mover, link=(0.3, 0.1))  # fmt: skip
+    gone = np.linalg.norm(pts - mover, axis=1) <= 0.5
+    assert 0 < gone.sum() < len(pts) and len(kept) == len(pts) - gone.sum()
+    assert (np.linalg.norm(kept - mover, axis=1) > 0.5).all()
 
 
 def _window(points_t: np.ndarray, t_s: np.ndarray) -> TrackWindow:

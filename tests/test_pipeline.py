@@ -52,6 +52,7 @@ def test_presets_differ_where_documented():
     assert paper.tracking.max_lag == 1 and default.tracking.max_lag == 2
     assert not paper.match_filter and default.match_filter
     assert not paper.hybrid_lifting and default.hybrid_lifting
+    assert not paper.movers.enabled and default.movers.enabled
     with pytest.raises(ValueError, match="preset"):
         PipelineConfig.preset("best")
 

@@ -26,6 +26,7 @@ from ttclab.decision import DecisionConfig
 from ttclab.depth import DepthConfig
 from ttclab.egomotion import EgomotionCheckConfig
 from ttclab.features import FeatureConfig
+from ttclab.movers import MoverConfig
 from ttclab.presets import PRESETS, preset_dict
 from ttclab.reprojection import ReprojectionConfig
 from ttclab.runs import atomic_write_text
@@ -77,6 +78,9 @@ class PipelineConfig:
             centres along the viewing direction, and far points' bearings fix the rotation that noisy
             3D–3D depth leaves off. Off in the paper preset.
         reprojection: settings of that refinement.
+        movers: drop a rigid mover that carries most of the window's tracks from the SBA
+            (``ttclab.movers``; only with depth accurate enough to tell it from the static world): its
+            tracks then keep their own motion in the decision. Off in the paper preset.
         ground_stride_px: pixel stride of the depth-map points fed to the ground-plane fit.
         cache_dir: folder for the depth cache (``ttclab.depth`` cache back-end) and the feature cache;
             None = no caching.
@@ -106,6 +110,7 @@ class PipelineConfig:
     egomotion: EgomotionCheckConfig = field(default_factory=EgomotionCheckConfig)
     translation_refinement: bool = False
     reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
+    movers: MoverConfig = field(default_factory=MoverConfig)
     ground_stride_px: int = 4
     cache_dir: str | None = None
     cache_features: bool = True

@@ -38,6 +38,7 @@ __all__ = [
     "ego_velocity",
     "group_obstacles",
     "inverse_ttc_from_depth",
+    "link_components",
     "robust_mean",
     "robust_means",
 ]
@@ -167,6 +168,8 @@ def dense_candidates(
     centres: np.ndarray,
     R_now: np.ndarray,
     max_rel_error: float,
+    movers: np.ndarray | None = None,
+    link: tuple[float, float] = (0.3, 0.1),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Static-world candidates from a grid of depth-map pixels, moving by the camera's ego-motion.
 
@@ -178,6 +181,9 @@ def dense_candidates(
         t_s, centres, R_now: window times, the bundle adjustment's camera centres and current rotation.
         max_rel_error: no candidates when the ego closing speed's standard error exceeds this fraction of
             it (of 0.2 m/s at rest): an undetermined translation would make every pixel an obstacle.
+        movers: optional (K, 3) current positions of tracks found to move on their own
+            (``ttclab.movers``): depth points closer to one than ``link[0] + link[1] · z`` are left out
+            (they move with it, not with the ego-motion).
 
     Returns:
         (points (P', 3), ego velocity (3,), its standard error (3,)) or None.
@@ -195,6 +201,10 @@ def dense_candidates(
     pts = lift_pixels(uv[ok], d[ok], K, dist)
     if plane is not None and len(pts):
         pts = pts[~is_ground(pts, plane, ground_conf)]
+    if movers is not None and len(movers) and len(pts):
+        reach = link[0] + link[1] * pts[:, 2]
+        near, _ = cKDTree(np.asarray(movers, np.float64)).query(pts, distance_upper_bound=float(reach.max()))
+        pts = pts[~(near <= reach)]
     return pts, v, se
 
 
@@ -383,6 +393,26 @@ def _components(n: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
     return int(is_root.sum()), (np.cumsum(is_root) - 1)[root]
 
 
+def link_components(points: np.ndarray, link_m: float, link_rel: float) -> tuple[int, np.ndarray]:
+    """Groups of 3D points linked when closer than ``link_m + link_rel · z`` (z the nearer one's depth).
+
+    Args:
+        points: (n, 3) finite positions in camera axes (z = depth, m).
+
+    Returns:
+        (number of groups, (n,) labels 0..groups−1, numbered in the order of their first point).
+    """
+    p = np.asarray(points, np.float64)
+    if len(p) == 0:
+        return 0, np.zeros(0, np.int64)
+    z = p[:, 2]
+    pairs = cKDTree(p).query_pairs(link_m + link_rel * float(z.max()), output_type="ndarray")
+    if len(pairs):
+        d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
+        pairs = pairs[d <= link_m + link_rel * np.minimum(z[pairs[:, 0]], z[pairs[:, 1]])]
+    return _components(len(p), pairs[:, 0], pairs[:, 1])
+
+
 def group_obstacles(
     position: np.ndarray,
     eta: np.ndarray,
@@ -418,14 +448,8 @@ def group_obstacles(
                          np.zeros(0, np.int64), -1)  # fmt: skip
     p = position[idx]
     z = p[:, 2]
-    tree = cKDTree(p)
-    pairs = tree.query_pairs(conf.link_m + conf.link_rel * float(z.max()), output_type="ndarray")
-    if len(pairs):
-        d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
-        keep = d <= conf.link_m + conf.link_rel * np.minimum(z[pairs[:, 0]], z[pairs[:, 1]])
-        pairs = pairs[keep]
     n = len(idx)
-    n_obs, comp = _components(n, pairs[:, 0], pairs[:, 1])
+    n_obs, comp = link_components(p, conf.link_m, conf.link_rel)
     label[idx] = comp
     count = np.bincount(comp, minlength=n_obs)
     # the front of each obstacle: its nearest max(⌈q·n⌉, min_front) members (all when fewer)

@@ -25,7 +25,6 @@ import json
 import logging
 import shutil
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +41,7 @@ from ttclab.expansion import optical_expansion
 from ttclab.features import Features, make_frontend, match_to_history
 from ttclab.features.matching import filter_matches_motion
 from ttclab.geometry import lift_pixels
+from ttclab.movers import mover_tracks, reject_movers
 from ttclab.obstacles import dense_candidates
 from ttclab.reprojection import refine_poses
 from ttclab.runs import (
@@ -77,7 +77,7 @@ STAGES = ["read", "depth", "detect", "match", "track", "ground", "sba", "ttc"]
 # the per-frame loop
 
 
-@dataclass
+@dataclasses.dataclass
 class _State:
     """What the loop carries from frame to frame (checkpointed after every chunk)."""
 
@@ -264,6 +264,8 @@ class _Runner:
         t = time.perf_counter()
         if conf.decision.use_sba and win.n_tracks:
             sba_res = solve_window(win.points_cam, win.mask, conf.sba)
+            if conf.movers.applies(self.depth_rel_error):
+                sba_res = reject_movers(win.points_cam, win.mask, sba_res, conf.sba, conf.movers)
             if conf.translation_refinement and sba_res.ok:  # poses from bearings, not per-frame depth
                 sba_res = refine_poses(sba_res, win.uv, win.mask, self.K, self.dist, conf.reprojection,
                                        points_cam=win.points_cam, depth_rel_error=self.depth_rel_error)
@@ -293,13 +295,8 @@ class _Runner:
             filtered=filtered, dense=dense,
         )
         fallback = False
-        if (
-            conf.sba_fallback
-            and sba_res is not None
-            and not sba_res.ok
-            and win.n_tracks
-            and conf.decision.lifting == "per-observation"
-        ):
+        if (conf.sba_fallback and sba_res is not None and not sba_res.ok and win.n_tracks
+                and conf.decision.lifting == "per-observation"):  # fmt: skip
             # too few tracks for the SBA: raw lifted points (no de-rotation) beat no estimate at all
             raw = dataclasses.replace(conf.decision, use_sba=False)
             dec = decide_frame(win, raw, None, ground_ids, expansion=expansion, filtered=filtered)
@@ -341,9 +338,12 @@ class _Runner:
             self._dense_uv, self._dense_step = np.stack([us.ravel(), vs.ravel()], 1).astype(np.float64), step
         if plane is None and self.conf.ground.enabled:
             return None  # without a ground plane the ground ahead would look like an obstacle at every pixel
+        movers = win.points_cam[mover_tracks(sba_res), -1]  # they move on their own, and so do their pixels
+        oc = self.conf.decision.obstacles
         return dense_candidates(
             depth, self._dense_uv, self.K, self.dist, self.conf.tracking.depth_cap_m, plane, self.conf.ground,
             win.t_s, sba_res.t, sba_res.R[-1], self.conf.decision.dense_max_rel_error,
+            movers[np.isfinite(movers).all(axis=1)], (oc.link_m, oc.link_rel),
         )  # fmt: skip
 
     def _fit_ground(self, depth: np.ndarray):

@@ -19,6 +19,9 @@ translation_refinement: true       # SBA camera poses re-estimated from the bear
 reprojection:
   rotation: true                   # rotations too: far points' bearings fix them, noisy 3D-3D depth does not
   anchor: current                  # resected against the current frame's lifted points, not the BA's poses
+movers:
+  enabled: true                    # a rigid mover that carries the SBA is dropped from it (ttclab.movers);
+                                   # only with depth of <= 5 % relative error (sensor, TUM's Kinect)
 tracking:
   window: 5
   depth_cap_m: 20.0

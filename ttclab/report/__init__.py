@@ -6,7 +6,9 @@
   (the paper's keypoint figures; colours from ``STATUS_COLOURS``);
 * :func:`plot_stage_times` — median milliseconds per pipeline stage;
 * :func:`plot_failure_split` — missed positives split into "no estimate" vs "wrong estimate";
-* :func:`plot_sweep` — precision / recall / action success against a swept parameter.
+* :func:`plot_sweep` — precision / recall / action success against a swept parameter;
+* :func:`plot_probability_sweep` — precision / recall / F1 against the obstacle rule's alarm threshold
+  (``ttclab.evaluate.probability_sweep`` output), the preset's threshold marked.
 
 ``main(run_dirs, eval_dir, fig_dir)`` writes all of them for a set of runs; ``python -m ttclab report DIR``
 does it for a run folder or an evaluation folder.
@@ -32,6 +34,7 @@ __all__ = [
     "main",
     "plot_failure_split",
     "plot_keypoint_status",
+    "plot_probability_sweep",
     "plot_stage_times",
     "plot_sweep",
     "plot_ttc_timeline",
@@ -156,6 +159,22 @@ def plot_sweep(df: pd.DataFrame, ax=None, title: str = ""):
     ax.set_xticks(x, labels, rotation=30 if max(len(s) for s in labels) > 4 else 0, fontsize=7)
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel(str(df["param"].iloc[0]) if len(df) else "")
+    ax.set_title(title)
+    ax.legend(fontsize=7)
+    return ax
+
+
+def plot_probability_sweep(sweep: pd.DataFrame, ax=None, chosen: float | None = None, title: str = ""):
+    """Precision, recall and F1 against the alarm threshold on P(TTC < 1 s); ``chosen`` drawn as a line."""
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 3))
+    x = sweep["alarm_probability"].to_numpy(float)
+    for col, mk in (("precision", "o-"), ("recall", "s-"), ("f1", "^--")):
+        ax.plot(x, sweep[col].to_numpy(float), mk, label=col if col != "f1" else "F1")
+    if chosen is not None:
+        ax.axvline(chosen, color="k", lw=1, ls=":", label=f"preset ({chosen:g})")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("alarm when P(TTC < 1 s) >")
     ax.set_title(title)
     ax.legend(fontsize=7)
     return ax
