@@ -87,8 +87,11 @@ def track_residuals(
     """(M,) per-track weighted RMS residual √(Σ_k w ‖s_k R_k q + t_k − p‖² / n_obs) under ``result``'s
     poses, each track's landmark re-fitted (the quantity the SBA's robust loop thresholds)."""
     points_cam, mask, w = _prepare(points_cam, mask, None, conf)
-    qT = np.where(mask[..., None], points_cam, 0.0).transpose(1, 0, 2)
-    wT = w.T
+    return _residuals(np.where(mask[..., None], points_cam, 0.0).transpose(1, 0, 2), w.T, result)
+
+
+def _residuals(qT: np.ndarray, wT: np.ndarray, result: SBAResult) -> np.ndarray:
+    """:func:`track_residuals` from the frame-major points (W, M, 3) and weights (W, M)."""
     _, res_sq = _landmarks(qT, wT, result.s, result.R, result.t)
     nobs = (wT > 0).sum(axis=0)
     with np.errstate(invalid="ignore"):
@@ -124,6 +127,7 @@ def reject_movers(
     points_cam = np.asarray(points_cam, np.float64)
     mask = np.asarray(mask, bool)
     _, _, w = _prepare(points_cam, mask, None, sba_conf)
+    qT = np.where(mask[..., None], points_cam, 0.0).transpose(1, 0, 2)  # once: every residual below uses it
     best, history = result, list(result.history or [])
     for _ in range(conf.rounds):
         inl = np.asarray(best.inliers, bool)
@@ -134,7 +138,7 @@ def reject_movers(
         n, lab = link_components(cur[here], conf.link_m, conf.link_rel)
         weight = np.bincount(lab, weights=w[here].sum(axis=1), minlength=n)
         share = weight / max(float(w[inl].sum()), 1e-300)
-        rms_now = track_residuals(points_cam, mask, best, sba_conf)
+        rms_now = _residuals(qT, w.T, best)
         found = None
         for g in np.argsort(-share)[: conf.candidates]:
             rest = inl.copy()
@@ -151,7 +155,7 @@ def reject_movers(
             before = float(np.median(rms_now[kept]))
             if before < conf.min_rest_residual:
                 continue  # the rest already fits (exact data): a ratio of round-off means nothing
-            after = float(np.median(track_residuals(points_cam, mask, new, sba_conf)[kept]))
+            after = float(np.median(_residuals(qT, w.T, new)[kept]))
             ratio = after / max(before, 1e-300)
             if ratio < conf.max_rest_ratio and (found is None or ratio < found[0]):
                 found = (ratio, here[lab == g], new, kept)
@@ -163,7 +167,6 @@ def reject_movers(
     if best is result:
         return result
     # every track's landmark under the new poses; outliers = usable tracks that are not inliers
-    qT = np.where(mask[..., None], points_cam, 0.0).transpose(1, 0, 2)
     p, _ = _landmarks(qT, w.T, best.s, best.R, best.t)
     usable = (w > 0).sum(axis=1) >= 2
     p[(w > 0).sum(axis=1) == 0] = np.nan
