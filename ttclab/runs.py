@@ -418,7 +418,8 @@ def previous_run(out: Path, digest: str, n_total: int, fingerprint: dict, overwr
         if not overwrite:
             raise ValueError(
                 f"{out} holds a run of another configuration or frame range (config "
-                f"{meta.get('config_digest')} vs {digest}); use another --out folder or --overwrite"
+                f"{meta.get('config_digest')} vs {digest}, frames {meta.get('frames_requested')} vs "
+                f"{n_total}); use another --out folder or --overwrite"
             )
         discard_outputs(out)
         return "resume"

@@ -115,15 +115,26 @@ def _fit(src, dst, query, dist, nb, radius_px, min_points, inverse):
     return mapped, scale, angle
 
 
-def _patches(gray: np.ndarray, centres: np.ndarray, scale: np.ndarray, angle: np.ndarray, side: int):
-    """(Q, side²) float32 bilinear patches around ``centres``, the grid scaled and rotated per point."""
-    r = (np.arange(side) - (side - 1) / 2.0).astype(np.float64)
+def _grid_offsets(scale: np.ndarray, angle: np.ndarray, side: int) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, side²) float32 x and y offsets of a side × side pixel grid, scaled and rotated per point."""
+    r = np.arange(side, dtype=np.float32) - np.float32((side - 1) / 2.0)
     gx, gy = np.meshgrid(r, r)
     gx, gy = gx.ravel()[None], gy.ravel()[None]
-    c, s = (scale * np.cos(angle))[:, None], (scale * np.sin(angle))[:, None]
-    mx = (centres[:, :1] + c * gx - s * gy).astype(np.float32)
-    my = (centres[:, 1:] + s * gx + c * gy).astype(np.float32)
+    c = (scale * np.cos(angle)).astype(np.float32)[:, None]
+    s = (scale * np.sin(angle)).astype(np.float32)[:, None]
+    return c * gx - s * gy, s * gx + c * gy
+
+
+def _sample(gray: np.ndarray, centres: np.ndarray, ox: np.ndarray, oy: np.ndarray) -> np.ndarray:
+    """(Q, K) float32 bilinear samples of ``gray`` at ``centres`` + the per-point offsets ``ox``, ``oy``."""
+    mx = centres[:, :1].astype(np.float32) + ox
+    my = centres[:, 1:].astype(np.float32) + oy
     return cv2.remap(gray, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float32)
+
+
+def _patches(gray: np.ndarray, centres: np.ndarray, scale: np.ndarray, angle: np.ndarray, side: int):
+    """(Q, side²) float32 bilinear patches around ``centres``, the grid scaled and rotated per point."""
+    return _sample(gray, centres, *_grid_offsets(scale, angle, side))
 
 
 def refine_scaled(
@@ -167,21 +178,27 @@ def refine_scaled(
     h11, h12, h22 = (gx * gx).sum(1), (gx * gy).sum(1), (gy * gy).sum(1)
     det = h11 * h22 - h12 * h12
     good = det > 1e-6 * np.maximum(h11 + h22, 1e-12) ** 2
+    scale = np.broadcast_to(np.asarray(scale, np.float64), (len(q),))
+    angle = np.broadcast_to(np.asarray(angle, np.float64), (len(q),))
     c, sn = scale * np.cos(angle), scale * np.sin(angle)
+    t_mean, t_std = t.mean(1, keepdims=True), t.std(1, keepdims=True)
+    det = np.where(good, det, 1.0)
+    act = np.flatnonzero(good)  # points still moving; a converged one (step < 0.01 px) is left alone
+    ox, oy = _grid_offsets(scale, angle, side)  # fixed per point: only the centre moves
     for _ in range(int(iters)):
-        i = _patches(gray1, q, scale, angle, side)
-        # brightness/contrast normalised residual (the frames' gains may differ a little)
-        gain = t.std(1, keepdims=True) / np.maximum(i.std(1, keepdims=True), 1e-6)
-        i = (i - i.mean(1, keepdims=True)) * gain
-        e = i + t.mean(1, keepdims=True) - t
-        b1, b2 = (gx * e).sum(1), (gy * e).sum(1)
-        dx = np.where(good, (h22 * b1 - h12 * b2) / np.where(good, det, 1.0), 0.0)
-        dy = np.where(good, (h11 * b2 - h12 * b1) / np.where(good, det, 1.0), 0.0)
-        # the patch content at offset +d in frame 0 sits at q: move the estimate by -s R d
-        q[:, 0] -= c * dx - sn * dy
-        q[:, 1] -= sn * dx + c * dy
-        if np.all(np.hypot(dx, dy) < 0.01):
+        if len(act) == 0:
             break
+        i = _sample(gray1, q[act], ox[act], oy[act])
+        # brightness/contrast normalised residual (the frames' gains may differ a little)
+        gain = t_std[act] / np.maximum(i.std(1, keepdims=True), 1e-6)
+        e = (i - i.mean(1, keepdims=True)) * gain + t_mean[act] - t[act]
+        b1, b2 = (gx[act] * e).sum(1), (gy[act] * e).sum(1)
+        dx = (h22[act] * b1 - h12[act] * b2) / det[act]
+        dy = (h11[act] * b2 - h12[act] * b1) / det[act]
+        # the patch content at offset +d in frame 0 sits at q: move the estimate by -s R d
+        q[act, 0] -= c[act] * dx - sn[act] * dy
+        q[act, 1] -= sn[act] * dx + c[act] * dy
+        act = act[np.hypot(dx, dy) >= 0.01]
     return q
 
 
