@@ -75,6 +75,22 @@ def test_two_obstacles_and_the_alarm_probability():
     assert obs.p_alarm[b] > 0.9
 
 
+def test_most_threatening_obstacle_when_the_probabilities_saturate():
+    # two obstacles both certain to be under 1 s (P rounds to 1): the nearer in time (larger η) decides;
+    # two both certain to be over it (P rounds to 0): the one closer to the threshold in σ decides
+    conf = ObstacleConfig(min_tracks=3, link_m=0.3, link_rel=0.0, depth_common=0.0, min_front=20)
+    a = np.column_stack([np.linspace(-0.1, 0.1, 20), np.zeros(20), np.full(20, 1.5)])
+    b = a + [3.0, 0.0, 0.0]
+    pos = np.vstack([a, b])
+    sig = np.full(40, 0.01)
+    for eta_a, eta_b, want in ((3.0, 5.0, 1), (0.10, 0.05, 0)):  # TTC 0.33 s vs 0.2 s; 10 s vs 20 s
+        eta = np.concatenate([np.full(20, eta_a), np.full(20, eta_b)])
+        obs = group_obstacles(pos, eta, sig, pos, np.ones(40, bool), 1.0, conf)
+        assert obs.n_obstacles == 2 and obs.p_alarm[0] == obs.p_alarm[1]  # saturated: a tie in P
+        assert obs.best == obs.label[20 * want]
+        assert obs.ttc_s[obs.best] == pytest.approx(1.0 / max(eta_a, eta_b))
+
+
 def test_inverse_ttc_from_depth_noise_model():
     conf = ObstacleConfig(depth_rel_sigma=0.1, min_sigma=1e-6)
     pos = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 2.0]])

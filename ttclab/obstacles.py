@@ -16,8 +16,10 @@ Tracks are linked when their current 3D positions are within ``link_m + link_rel
 connected components), so an obstacle is a connected group of nearby points. An obstacle's η is the
 robust inverse-variance mean over its nearest part (the members within the ``front_quantile`` of its
 depths, at least ``min_front``), its standard error inflated by the members' dispersion; then
-P(TTC < T) = P(η > 1/T) = 1 − Φ((1/T − η̂) / σ̂). The frame alarm is raised when the most threatening
-obstacle's probability exceeds ``alarm_probability``; the motion primitive points away from that
+P(TTC < T) = P(η > 1/T) = 1 − Φ((1/T − η̂) / σ̂). The most threatening obstacle has the largest
+(η̂ − 1/T) / σ̂, ties to the larger η̂ (in floating point P saturates at 0 and at 1, and an arbitrary pick
+among several "certain" obstacles would set the frame TTC and the primitive). The frame alarm is raised
+when its probability exceeds ``alarm_probability``; the motion primitive points away from that
 obstacle's (weighted) closest point of approach.
 """
 
@@ -113,7 +115,8 @@ class Obstacles:
         p_alarm: (O,) P(TTC < alarm TTC).
         n_tracks: (O,) members; cpa: (O, 3) weighted CPA of the front; front_track: (O,) index (into the
             M tracks) of the front member with the largest η.
-        best: index of the most threatening obstacle with at least ``min_tracks`` tracks (−1 if none).
+        best: index of the most threatening obstacle with at least ``min_tracks`` tracks: the largest
+            P(TTC < T), ties (P saturates at 0 and 1) to the larger η; −1 if none.
     """
 
     label: np.ndarray
@@ -484,7 +487,11 @@ def group_obstacles(
     front_track[f_lab[best_member][first]] = idx[f_idx[best_member][first]]
     with np.errstate(divide="ignore"):
         ttc = np.where(inv > 0, 1.0 / inv, np.inf)
-    p_alarm = 1.0 - ndtr((1.0 / alarm_ttc_s - inv) / sig)
+    z = (inv - 1.0 / alarm_ttc_s) / sig
+    p_alarm = ndtr(z)  # = 1 − Φ((1/T − η) / σ)
     eligible = count >= conf.min_tracks
-    best = int(np.argmax(np.where(eligible, p_alarm, -1.0))) if eligible.any() else -1
+    best = -1
+    if eligible.any():  # the largest z (= P, which saturates at 0 and 1 in floating point), then η
+        cand = np.flatnonzero(eligible)
+        best = int(cand[np.lexsort((-inv[cand], -z[cand]))[0]])
     return Obstacles(label, inv, ttc, sig, p_alarm, count, ocpa, front_track, best)
