@@ -14,6 +14,7 @@ from ttclab.obstacles import (
     ego_velocity,
     group_obstacles,
     inverse_ttc_from_depth,
+    link_components,
     robust_mean,
     robust_means,
 )
@@ -179,3 +180,29 @@ def test_components_match_scipy_connected_components():
             got = _components(n, i, j)
             assert got[0] == want[0]
             np.testing.assert_array_equal(got[1], want[1])
+
+
+def _brute_force_groups(p: np.ndarray, link_m: float, link_rel: float) -> tuple[int, np.ndarray]:
+    """Every pair tested against its own link distance, components by scipy (numbered by first point)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    d = np.linalg.norm(p[:, None] - p[None], axis=2)
+    near = d <= link_m + link_rel * np.minimum(p[:, 2][:, None], p[:, 2][None])
+    i, j = np.nonzero(near)
+    return connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(len(p),) * 2), directed=False)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_link_components_matches_every_pair_tested(seed):
+    # dense near clusters (linked below the smallest link distance) beside sparse far points that link
+    # only through the depth-proportional part, and a chain that joins two near clusters
+    rng = np.random.default_rng(seed)
+    clusters = [c + rng.normal(0, 0.05, (60, 3)) for c in ([0, 0, 0.8], [0.9, 0, 1.0], [-1.0, 0.2, 1.2])]
+    chain = np.array([[0.3, 0, 0.9], [0.6, 0, 0.95]])
+    far = np.c_[rng.uniform(-6, 6, 80), rng.uniform(-1, 1, 80), rng.uniform(4, 15, 80)]
+    p = rng.permutation(np.concatenate([*clusters, chain, far]))
+    n, lab = link_components(p, 0.3, 0.1)
+    n_ref, lab_ref = _brute_force_groups(p, 0.3, 0.1)
+    assert 1 < n == n_ref < len(p)
+    assert lab.tolist() == lab_ref.tolist()

@@ -406,14 +406,26 @@ def link_components(points: np.ndarray, link_m: float, link_rel: float) -> tuple
         (number of groups, (n,) labels 0..groups−1, numbered in the order of their first point).
     """
     p = np.asarray(points, np.float64)
-    if len(p) == 0:
+    n = len(p)
+    if n == 0:
         return 0, np.zeros(0, np.int64)
     z = p[:, 2]
-    pairs = cKDTree(p).query_pairs(link_m + link_rel * float(z.max()), output_type="ndarray")
-    if len(pairs):
-        d = np.linalg.norm(p[pairs[:, 0]] - p[pairs[:, 1]], axis=1)
-        pairs = pairs[d <= link_m + link_rel * np.minimum(z[pairs[:, 0]], z[pairs[:, 1]])]
-    return _components(len(p), pairs[:, 0], pairs[:, 1])
+    tree = cKDTree(p)
+    # pairs closer than the smallest link distance are all linked: their components first (dense near
+    # clusters give ~10⁵ such pairs), then the exact test only for the pairs between two components
+    near = tree.query_pairs(link_m + link_rel * float(z.min()), output_type="ndarray")
+    k, lab = _components(n, near[:, 0], near[:, 1])
+    if k == 1:
+        return k, lab
+    far = tree.query_pairs(link_m + link_rel * float(z.max()), output_type="ndarray")
+    i, j = far[:, 0], far[:, 1]
+    cross = lab[i] != lab[j]
+    i, j = i[cross], j[cross]
+    linked = np.sum((p[i] - p[j]) ** 2, axis=1) <= (link_m + link_rel * np.minimum(z[i], z[j])) ** 2
+    # the components of the components; numbering by smallest node is kept (a merged group's smallest
+    # node lies in its lowest-numbered part)
+    k, lab_of_part = _components(k, lab[i[linked]], lab[j[linked]])
+    return k, lab_of_part[lab]
 
 
 def group_obstacles(
