@@ -684,3 +684,14 @@ def test_relative_error_convention_pin():
     assert monocular.decision.obstacles.depth_rel_sigma == 0.10
     p = PipelineConfig.preset("paper")
     assert p.with_depth_error_model() is p
+    # accurate depth (sensor, stereo; <= 5 %) holds the SBA's per-frame scales at 1; monocular keeps 1.0
+    sensor = d.with_depth_error_model()
+    assert sensor.sba.scale_prior_lambda == sensor.decision.sba.scale_prior_lambda == 1e4
+    assert sensor.with_depth_error_model() == sensor  # idempotent
+    assert monocular.sba.scale_prior_lambda == 1.0
+    stereo = PipelineConfig.preset("default", depth="stereo-sgbm").with_depth_error_model()
+    assert stereo.sba.scale_prior_lambda == 1e4
+    paper_sensor = PipelineConfig.preset("paper", depth="sensor").with_depth_error_model()
+    assert paper_sensor.sba.scale_prior_lambda == 0.0
+    with pytest.raises(ValueError, match="accurate_depth_scale_prior_lambda"):
+        PipelineConfig(accurate_depth_scale_prior_lambda=-1.0)

@@ -11,6 +11,7 @@ from ttclab.sba import (
     build_reduced_problem,
     observation_weights,
     solve_window,
+    synthetic_window,
     window_cost,
 )
 from ttclab.sba_local import solve_window_local
@@ -216,3 +217,21 @@ def test_rank_staircase_and_non_tight_relaxation_against_cvxpy(seed):
         # certified: never worse than a local solver on the same cost
         loc = solve_window_local(q, m, conf, init="umeyama", max_nfev=200)
         assert res.cost <= loc.cost * (1 + 1e-7) + 1e-12
+
+
+def test_held_scale_for_metric_depth_without_scale_error():
+    # metric depth with 2 % independent noise and no per-frame scale error (a depth sensor): the weak
+    # prior (λ = 1, for monocular networks' scale jitter) lets the scales wander by tenths of a percent,
+    # which moves the far points' centres; the held scale (λ = 1e4, `accurate_depth_scale_prior_lambda`)
+    # keeps them at the truth 1 and the camera centres closer to the truth
+    for seed in range(3):
+        q, mask, truth = synthetic_window(
+            n_tracks=300, noise_rel=0.02, seed=seed, scale_sigma=0.0, trans_sigma_m=0.05, rot_sigma_rad=0.02
+        )
+        errs = {}
+        for lam in (1.0, 1e4):
+            r = solve_window(q, mask, SBAConfig(scale_prior_lambda=lam))
+            assert r.ok
+            errs[lam] = (np.abs(r.s - 1).max(), np.linalg.norm(r.t - truth["t"], axis=1).max())
+        assert errs[1e4][0] < 1e-4 < 1e-3 < errs[1.0][0]
+        assert errs[1e4][1] < 0.95 * errs[1.0][1]

@@ -81,6 +81,13 @@ class PipelineConfig:
         movers: drop a rigid mover that carries most of the window's tracks from the SBA
             (``ttclab.movers``; only with depth accurate enough to tell it from the static world): its
             tracks then keep their own motion in the decision. Off in the paper preset.
+        accurate_depth_scale_prior_lambda: the SBA's per-frame scale prior (``sba.scale_prior_lambda``) for a
+            depth back-end whose relative error (``ttclab.depth.relative_error``) is at most
+            ``accurate_depth_max_rel_error`` (a depth sensor, stereo): such depth has no per-frame scale
+            error, and a free scale of 0.2 % at the far points' 16 m reads as 0.3 m/s of ego speed over a
+            5-frame window. Applied by :meth:`with_depth_error_model`; None: ``sba``'s prior for every
+            back-end (the paper preset).
+        accurate_depth_max_rel_error: see ``accurate_depth_scale_prior_lambda``.
         ground_stride_px: pixel stride of the depth-map points fed to the ground-plane fit.
         cache_dir: folder for the depth cache (``ttclab.depth`` cache back-end) and the feature cache;
             None = no caching.
@@ -111,6 +118,8 @@ class PipelineConfig:
     translation_refinement: bool = False
     reprojection: ReprojectionConfig = field(default_factory=ReprojectionConfig)
     movers: MoverConfig = field(default_factory=MoverConfig)
+    accurate_depth_scale_prior_lambda: float | None = None
+    accurate_depth_max_rel_error: float = 0.05
     ground_stride_px: int = 4
     cache_dir: str | None = None
     cache_features: bool = True
@@ -130,6 +139,16 @@ class PipelineConfig:
         if not self.match_filter_px > 0:
             raise ValueError(
                 f"PipelineConfig.match_filter_px: expected a number > 0, got {self.match_filter_px!r}"
+            )
+        lam = self.accurate_depth_scale_prior_lambda
+        if lam is not None and not lam >= 0:
+            raise ValueError(
+                f"PipelineConfig.accurate_depth_scale_prior_lambda: expected None or >= 0, got {lam!r}"
+            )
+        if not self.accurate_depth_max_rel_error >= 0:
+            raise ValueError(
+                "PipelineConfig.accurate_depth_max_rel_error: expected a number >= 0, got "
+                f"{self.accurate_depth_max_rel_error!r}"
             )
         if not self.match_filter_rel >= 0:
             raise ValueError(
@@ -219,14 +238,21 @@ class PipelineConfig:
         return type(self).from_dict(d)
 
     def with_depth_error_model(self) -> PipelineConfig:
-        """Copy with the decision's depth error (``decision.obstacles.depth_rel_sigma`` = None) taken from
-        the depth back-end's error model (``ttclab.depth.relative_error``); unchanged when it is set."""
-        if self.decision.obstacles.depth_rel_sigma is not None:
-            return self
+        """Copy with the settings that follow the depth back-end's error model (``ttclab.depth``'s
+        ``relative_error``): the decision's depth error (``decision.obstacles.depth_rel_sigma``, when None)
+        and, for accurate depth, the SBA's scale prior (``accurate_depth_scale_prior_lambda``). Idempotent."""
         from ttclab.depth import relative_error
 
-        sigma = relative_error(self.depth, self.depth_conf)
-        return self.replace(**{"decision.obstacles.depth_rel_sigma": sigma})
+        err = relative_error(self.depth, self.depth_conf)
+        over = {}
+        if self.decision.obstacles.depth_rel_sigma is None:
+            over["decision.obstacles.depth_rel_sigma"] = err
+        lam = self.accurate_depth_scale_prior_lambda
+        if lam is not None and err <= self.accurate_depth_max_rel_error:
+            for key, sba in (("sba", self.sba), ("decision.sba", self.decision.sba)):
+                if sba.scale_prior_lambda != lam:
+                    over[f"{key}.scale_prior_lambda"] = float(lam)
+        return self.replace(**over) if over else self
 
     def digest(self) -> str:
         """Short hash of the result-determining fields (progress/chunking/caching excluded)."""

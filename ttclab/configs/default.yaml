@@ -22,6 +22,9 @@ reprojection:
 movers:
   enabled: true                    # a rigid mover that carries the SBA is dropped from it (ttclab.movers);
                                    # only with depth of <= 5 % relative error (sensor, TUM's Kinect)
+accurate_depth_scale_prior_lambda: 1.0e4  # depth of <= 5 % relative error (sensor, Kinect, stereo) has no
+                                   # per-frame scale error: the SBA's scales are held at 1 (sba's 1.0 is for
+                                   # monocular networks, whose per-frame scale jitters)
 tracking:
   window: 5
   depth_cap_m: 20.0
