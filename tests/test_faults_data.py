@@ -418,13 +418,36 @@ def test_content_digest_ignores_folder_and_names_but_not_content(tiny_scene, tmp
         assert seq.name == "another_name"
         assert content_digest(seq) == digest
         assert sequence_fingerprint(seq)["files"] != fp["files"]  # names and times differ
-    # one byte changed in the last MiB of the data file
+    # one pixel of the last RGB frame changed (the frame is decoded and hashed)
     data = other / "another_name_data.h5"
-    raw = bytearray(data.read_bytes())
-    raw[-100] ^= 0xFF
-    data.write_bytes(bytes(raw))
+    with h5py.File(data, "r+") as f:
+        img = f["ovc/rgb/data"]
+        img[-1, 0, 0, 0] = (int(img[-1, 0, 0, 0]) + 1) % 256
     with open_sequence(other) as seq:
         assert content_digest(seq) != digest
+
+
+@pytest.mark.fault("identical")
+def test_content_digest_is_of_decoded_pixels_not_file_bytes(tiny_scene, tmp_path):
+    """The same images stored with another compression give other bytes but the same digest.
+
+    Why: LZF leaves part of its hash table uninitialised, so a regenerated scene can differ in bytes with
+    equal pixels, and the simulated-depth noise (seeded by this digest) must not change with it.
+    """
+    with open_sequence(tiny_scene) as seq:
+        digest = content_digest(seq)
+    other = _copy_scene(tiny_scene, tmp_path / "recompressed")
+    data = next(other.glob("*_data.h5"))
+    before = data.read_bytes()
+    with h5py.File(data, "r+") as f:
+        rgb = f["ovc/rgb/data"][()]
+        del f["ovc/rgb/data"]
+        f.create_dataset(
+            "ovc/rgb/data", data=rgb, chunks=(1, *rgb.shape[1:]), compression="gzip", fletcher32=True
+        )
+    assert data.read_bytes() != before
+    with open_sequence(other) as seq:
+        assert content_digest(seq) == digest
 
 
 @pytest.mark.fault("identical")
