@@ -67,6 +67,9 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
         {"decision.velocity_estimator": "filter"},
         "`default` with per-track Kalman filters for the tracks that follow their own motion",
     ),
+    "default-orb-border-31": (
+        "default", {"features.orb_edge_threshold": 31}, "`default` with OpenCV's 31-px ORB border"
+    ),
     "default-no-lk": ("default", {"features.lk_continuation": False}, "`default` without LK continuation"),
     "default-no-refinement": (
         "default",

@@ -38,6 +38,7 @@ min_supports: list = []  # kth rule: frame TTC as the k-th smallest track TTC, e
 confidence_ks: list = []  # kth rule: closing-speed lower bound k·SE(v_z), e.g. [0.0, 1.0, 2.0, 3.0]
 alarm_rules: list = ["kth", "obstacle"]  # frame rule: k-th smallest point TTC vs obstacles with P(TTC < 1 s)
 distributions: list = []  # keypoint selection, e.g. ["none", "grid", "anms"]; empty: no sweep
+orb_edge_thresholds: list = []  # ORB's keypoint-free border in px, e.g. [31, 19] (OpenCV's, the default's); empty: no sweep
 lk_continuation: list = []  # LK continuation under scale change, e.g. [False, True]; empty: no sweep
 min_ages: list = []  # frames a track needs (and observations of the window), e.g. [3, 5]; empty: no sweep
 expansion: list = []  # optical-expansion cue, e.g. [False, True]; empty: no sweep
@@ -82,6 +83,7 @@ if full:
     confidence_ks = confidence_ks or [0.0, 1.0, 2.0, 3.0]
     expansion = expansion or [False, True]
     distributions = distributions or ["none", "grid", "anms"]
+    orb_edge_thresholds = orb_edge_thresholds or [31, 19]
     lk_continuation = lk_continuation or [False, True]
     min_ages = min_ages or [3, 5]
     velocity_estimators = velocity_estimators or ["window", "filter"]
@@ -118,7 +120,8 @@ sweeps = [
     ("decision.alarm_rule+decision.min_support", [("kth", k) for k in min_supports]),
     ("decision.alarm_rule+decision.velocity_confidence_k", [("kth", k) for k in confidence_ks]),
     # issue-9 estimators, one row per part
-    ("features.distribution", distributions),  # keypoints where the obstacles are
+    ("features.distribution", distributions),  # keypoints where the obstacles are ...
+    ("features.orb_edge_threshold", orb_edge_thresholds),  # ... up to the image border, where they leave the view
     ("features.lk_continuation", lk_continuation),  # tracks that survive close range ...
     ("tracking.min_age+tracking.min_observations", [(a, a) for a in min_ages]),  # ... with the samples they have
     ("decision.use_expansion", expansion),  # optical expansion

@@ -519,3 +519,22 @@ def test_learned_frontends_on_odd_image_size(name, tum_frames):
     within = np.mean(np.linalg.norm(d - [-2.0, -1.0], axis=1) < 1.0)
     # measured: xfeat 0.78 (LighterGlue sometimes picks a keypoint 2-4 px away), aliked 0.996
     assert within > {"xfeat-lighterglue": 0.7, "aliked-lightglue": 0.85}[name]
+
+
+def test_orb_edge_threshold_sets_the_keypoint_free_border():
+    """ORB detects nothing closer to the image border than ``orb_edge_threshold`` (at pyramid level 0 the
+    border is in image pixels); 19 instead of OpenCV's 31 finds the corners between the two borders."""
+    rng = np.random.default_rng(0)
+    cells = (rng.random((20, 32)) > 0.5).astype(np.uint8) * 200 + 30  # 8-px random checker blocks
+    img = np.repeat(np.repeat(cells, 8, axis=0), 8, axis=1)  # (160, 256)
+    rgb = np.ascontiguousarray(np.repeat(img[..., None], 3, axis=2))
+    border = {}
+    for edge in (31, 19):
+        f = make_frontend("orb", FeatureConfig(orb_edge_threshold=edge)).detect(rgb)
+        x, y = f.keypoints[:, 0], f.keypoints[:, 1]
+        border[edge] = np.minimum.reduce([x, y, 255 - x, 159 - y])
+        assert len(f) > 50 and border[edge].min() >= edge - 1.0, (edge, border[edge].min())
+    assert np.sum(border[19] < 31) > 10 and np.sum(border[31] < 31) == 0
+    assert len(border[19]) > 1.4 * len(border[31])  # 256 x 160: the 31-px border is 39 % of the rows
+    with pytest.raises(FeatureError, match="orb_edge_threshold"):
+        FeatureConfig(orb_edge_threshold=0)

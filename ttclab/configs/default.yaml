@@ -8,6 +8,8 @@ depth: simulated-monocular         # UniDepth-class error model on the sensor de
 features:
   match_lags: [1, 2]               # also match frame n-2: bridges one-frame dropouts
   lk_continuation: true            # tracks survive close range: predicted position + scale, pyramidal LK
+  orb_edge_threshold: 19           # ORB keypoints up to 19 px from the border (OpenCV's 31 drops the image
+                                   # edges, where passing obstacles leave the view)
 match_filter: true                 # motion-smoothness filter against descriptor mismatches
 hybrid_lifting: true               # BA inliers: static-landmark trajectory (SBA ego-motion); BA outliers (movers): per-observation
 sba_fallback: true                 # too few tracks for the SBA: decide on the raw lifted points

@@ -51,7 +51,8 @@ class OrbFrontEnd(FrontEnd):
     def __init__(self, conf: FeatureConfig):
         super().__init__(conf)
         self._orb = cv2.ORB_create(
-            nfeatures=int(conf.max_keypoints), fastThreshold=int(conf.orb_fast_threshold)
+            nfeatures=int(conf.max_keypoints), fastThreshold=int(conf.orb_fast_threshold),
+            edgeThreshold=int(conf.orb_edge_threshold),
         )
         self._lock = threading.Lock()
 
