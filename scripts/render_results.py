@@ -467,12 +467,14 @@ def render_alarm_probability(load: Callable[[str], dict]) -> str:
             cells += [num(med(c, k), d) for k, d in digits.items()]
         body.append(cells)
     head = ["P(TTC < 1 s) >"] + [f"{g} {k}" for g in groups for k in ("P", "R", "F1", "action")]
+    lo = meta.get("min_threshold")
+    floor = f" among the thresholds ≥ {lo:g} (below 0.5 the rule alarms on ignorance)" if lo else ""
     note = (
         f"`default`, {meta.get('depth')} depth, true-motion labels, every threshold scored from the same "
         f"runs' stored P(TTC < 1 s). Tuning: forest seed 0 + `{meta.get('scene_set')}` seeds "
         f"{' '.join(map(str, meta.get('tuning_seeds', [])))}; check (never used for the choice): seeds "
         f"{' '.join(map(str, meta.get('check_seeds', [])))}; counts pooled over the scenes. Chosen: the "
-        f"highest tuning F1, {meta.get('chosen'):g} (the `default` preset's value). "
+        f"highest tuning F1{floor}, {meta.get('chosen'):g} (the `default` preset's value). "
     )
     return table(head, body, ["---"] + ["-:"] * (len(head) - 1)) + "\n\n" + note + caption(doc)
 

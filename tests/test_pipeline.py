@@ -111,6 +111,19 @@ def test_default_alarm_probability_is_the_benchmarks_choice():
     assert PipelineConfig.preset("default").decision.obstacles.alarm_probability == chosen
 
 
+def test_alarm_probability_choice_is_the_best_tuning_f1_at_or_above_even_odds():
+    # recomputed from the stored counts: F1 = 2TP / (2TP + FP + FN); thresholds below 0.5 never chosen
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "bench_alarm_probability.json"
+    doc = json.loads(path.read_text())
+    lo = doc["meta"]["min_threshold"]
+    assert lo >= 0.5
+    tuning = [r["params"] for r in doc["rows"] if r["params"]["group"] == "tuning"]
+    f1 = {p["alarm_probability"]: 2 * p["tp"] / (2 * p["tp"] + p["fp"] + p["fn"]) for p in tuning}
+    allowed = {t: v for t, v in f1.items() if t >= lo}
+    best = max(allowed.values())
+    assert doc["meta"]["chosen"] == max(t for t, v in allowed.items() if abs(v - best) < 1e-12)
+
+
 def test_match_lags_beyond_max_lag_rejected():
     from ttclab.features import FeatureConfig
     from ttclab.tracking import TrackingConfig
