@@ -2,12 +2,14 @@
 
 A synthetic stream (camera walking forward at 1 m/s with a gait-like yaw/pitch sway, static points in
 front, 1 % depth noise, 5 % of the tracks replaced every frame) feeds ``TrackManager.update`` with
-identity matches; every frame then runs ``window()``, ``solve_window`` and ``ttc_for_window`` exactly as
-the pipeline does (with the preset's translation refinement, ``ttclab.reprojection``, inside the SBA stage
-and its optical expansion inside the decision stage). Prints the median (and 90th percentile) ms per stage
-and in total, single thread, for each preset: the presets run in the same process on the same stream, so
-their ratio does not depend on the machine's speed of the day. Target (issue 9): ≤ 3 ms per frame median
-at 500 tracks, window 5, one core, on the machine where the paper-like back-end took 2.3 ms.
+identity matches; every frame then runs ``window()``, ``solve_window``, the preset's pose refinement
+(``ttclab.reprojection``), its optical expansion and ``decide_frame`` exactly as the pipeline does, each
+timed as its own stage. Prints the median (and 90th percentile) ms per stage and in total, single thread,
+for each preset: the presets run in the same process on the same stream, so their ratio does not depend
+on the machine's speed of the day. Target (issue 9): ≤ 3 ms per frame median at 500 tracks, window 5,
+one core, on the machine where the paper-like back-end took 2.3 ms (≤ 1.3× `paper`). The kernels of the
+pose refinement and the expansion are compiled by numba on first use (cached); the first frames, which
+include that, are not measured.
 
     python benchmarks/bench_backend.py [--tracks 500] [--window 5] [--frames 80]
         [--presets default paper] [--out DIR]
@@ -89,37 +91,42 @@ def measure(preset: str, args) -> dict:
         res = solve_window(win.points_cam, win.mask, be.sba) if win.n_tracks else None
         if res is not None and be.movers.applies(depth_rel_error):  # as the pipeline (accurate depth only)
             res = reject_movers(win.points_cam, win.mask, res, be.sba, be.movers)
+        t3 = time.perf_counter()
         if be.translation_refinement and res is not None and res.ok:
             res = refine_poses(res, win.uv, win.mask, K, None, be.reprojection, points_cam=win.points_cam,
                                depth_rel_error=depth_rel_error)
-        t3 = time.perf_counter()
+        t4 = time.perf_counter()
         exp = None
         if be.decision.use_expansion and be.decision.alarm_rule == "obstacle" and win.n_tracks:
             R = res.R if res is not None and res.ok else None
             exp = optical_expansion(
                 win.uv, win.t_s, win.depth_m[:, -1], K, None, 640, R, be.decision.expansion
             )
+        t5 = time.perf_counter()
         no_ground = np.zeros(0, np.int64)
         dec = decide_frame(win, be.decision, res, no_ground, hybrid=be.hybrid_lifting, expansion=exp)
-        t4 = time.perf_counter()
+        t6 = time.perf_counter()
         cpu = time.process_time() - c0
         if n >= args.window + 2:  # steady state
             ok = res is not None and res.certified
-            rows.append((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0, cpu, win.n_tracks, ok))
+            stage_s = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6 - t0, cpu)
+            rows.append((*stage_s, win.n_tracks, ok))
         _ = dec
-    a = np.array([r[:6] for r in rows]) * 1e3
+    a = np.array([r[:8] for r in rows]) * 1e3
     print(f"\npreset {preset}: tracks per frame {args.tracks}, window {args.window}, "
-          f"frames measured {len(rows)}, median tracks in BA {int(np.median([r[6] for r in rows]))}, "
-          f"certified {sum(r[7] for r in rows)}/{len(rows)}\n")  # fmt: skip
-    print(f"{'stage':<16} {'median ms':>10} {'p90 ms':>8}")
-    stages = ["track update", "window", "sba", "ttc decision", "total", "total (CPU time)"]
+          f"frames measured {len(rows)}, median tracks in BA {int(np.median([r[8] for r in rows]))}, "
+          f"certified {sum(r[9] for r in rows)}/{len(rows)}\n")  # fmt: skip
+    print(f"{'stage':<18} {'median ms':>10} {'p90 ms':>8}")
+    stages = ["track update", "window", "sba", "pose refinement", "optical expansion", "ttc decision",
+              "total", "total (CPU time)"]  # fmt: skip
     for i, name in enumerate(stages):
-        print(f"{name:<16} {np.median(a[:, i]):>10.3f} {np.percentile(a[:, i], 90):>8.3f}")
-    keys = ["track_update_ms", "window_ms", "sba_ms", "decision_ms", "total_ms", "total_cpu_ms"]
+        print(f"{name:<18} {np.median(a[:, i]):>10.3f} {np.percentile(a[:, i], 90):>8.3f}")
+    keys = ["track_update_ms", "window_ms", "sba_ms", "refine_ms", "expansion_ms", "decision_ms", "total_ms",
+            "total_cpu_ms"]  # fmt: skip
     return {"tracks": args.tracks, "window": args.window, "preset": preset, "threads": 1,
             **{k: a[:, i].tolist() for i, k in enumerate(keys)},
-            "tracks_in_ba": [float(r[6]) for r in rows],
-            "certified": [float(r[7]) for r in rows]}  # fmt: skip
+            "tracks_in_ba": [float(r[8]) for r in rows],
+            "certified": [float(r[9]) for r in rows]}  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -138,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         tot = {r["preset"]: float(np.median(r["total_ms"])) for r in rows}
         base = rows[-1]["preset"]
         print("\n" + ", ".join(f"{p} / {base}: {t / tot[base]:.2f}×" for p, t in tot.items() if p != base))
+        if base == "paper":  # the target's machine ran the paper-like back-end in 2.3 ms
+            print(f"target (issue 9): <= 3 ms where paper takes 2.3 ms, i.e. <= {3 / 2.3:.2f}× paper")
     write_results("bench_backend", rows, repeats=len(rows[0]["total_ms"]), out_dir=args.out,
                   meta={"frames": args.frames, "seed": 0, "steady_state_from_frame": args.window + 2})
     return 0

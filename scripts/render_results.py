@@ -365,13 +365,20 @@ def _backend_summary(doc: dict) -> str:
     rows = {r["params"].get("preset", "default"): r for r in doc["rows"]}
     r = rows.get("default", doc["rows"][0])
     p = r["params"]
+    stages = [("sba_ms", "SBA"), ("refine_ms", "pose refinement"), ("expansion_ms", "optical expansion"),
+              ("decision_ms", "decision")]  # fmt: skip
+    parts = ", ".join(f"{name} {sig(med(r, key))}" for key, name in stages if key in r["stats"])
     out = (
         f"{sig(med(r, 'total_ms'))} ms median per frame for `{p.get('preset', 'default')}` ({p['tracks']} "
-        f"tracks, window {p['window']}, one thread; target 3 ms), SBA {sig(med(r, 'sba_ms'))} ms of it"
+        f"tracks, window {p['window']}, one thread; {parts} ms)"
     )
     if "paper" in rows and r is not rows["paper"]:
         pp = rows["paper"]
-        out += f"; `paper` {sig(med(pp, 'total_ms'))} ms in the same run"
+        ratio = med(r, "total_ms") / med(pp, "total_ms")
+        out += (
+            f"; `paper` {sig(med(pp, 'total_ms'))} ms in the same run, so `default` / `paper` = {ratio:.2f}× "
+            "(target: 3 ms where `paper` takes 2.3 ms, ≤ 1.30×)"
+        )
     return out
 
 

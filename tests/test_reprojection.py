@@ -105,6 +105,33 @@ def test_exact_bearings_recover_rotations_and_centres_from_a_wrong_start():
     assert np.abs(fixed - c).max() > 0.05  # a held rotation error becomes a centre error
 
 
+def test_resect_poses_solves_only_the_given_frames_and_skips_missing_observations():
+    """``frames`` leaves a frame unsolved at its start pose; NaN rays and landmarks are not used (the
+    others still give the exact poses) and a frame behind every landmark is not solved."""
+    P, R, c, _, uv = _walk()
+    R0 = R @ Rotation.from_rotvec(np.tile(np.radians([0.3, -0.4, 0.2]), (5, 1))).as_matrix()
+    c0 = c + np.array([0.02, -0.01, 0.02])
+    rays = _rays(uv)
+    rays[::7, 1] = np.nan  # missing observations of frame 1
+    P_nan = P.copy()
+    P_nan[::11] = np.nan  # unknown landmarks
+    mask = np.ones(uv.shape[:2], bool)
+    frames = np.array([True, True, False, True, True])
+    conf = ReprojectionConfig(iterations=4)
+    got_R, got_c, solved, resid, info = resect_poses(rays, mask, P_nan, R0, c0, K[0, 0], conf, frames)
+    np.testing.assert_array_equal(solved, frames)
+    np.testing.assert_array_equal(got_R[2], R0[2])
+    np.testing.assert_array_equal(got_c[2], c0[2])
+    assert np.isinf(resid[2]) and not info[2].any()
+    assert _angle_deg(got_R[frames], R[frames]).max() < 1e-7
+    np.testing.assert_allclose(got_c[frames], c[frames], atol=1e-8)
+    behind = c0.copy()
+    behind[3] = [0.0, 0.0, 10.0]  # every landmark (z ≤ 6 m) behind camera 3
+    _, got_c, solved, resid, _ = resect_poses(rays, mask, P, R0, behind, K[0, 0], conf)
+    assert not solved[3] and np.isinf(resid[3]) and solved[[0, 1, 2, 4]].all()
+    np.testing.assert_array_equal(got_c[3], behind[3])
+
+
 def test_anchored_refinement_repairs_a_broken_ba_rotation():
     """The BA's poses 4–10° off (what noisy depth of a few near points gives): anchored on the current
     frame's lifted points, the relative rotations and centres come back to the generator's."""

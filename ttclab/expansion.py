@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from ttclab.geometry import undistort_normalised
@@ -174,45 +175,100 @@ def optical_expansion(
         rel = np.abs(d[nb] - d[nb[:, :1]]) / d[nb[:, :1]]
     member &= ~(rel > conf.max_depth_ratio)  # unknown depth: no depth test
     member[:, 0] = True
-    # The group sums run over the k members: with the layout (coordinate, frame, member, track) each is a
-    # sum of k contiguous slices. Positions are relative to the track's current one (small numbers: the
-    # sums below do not cancel badly).
-    G = np.take(X, nb.T, axis=2) - p_now[:, None, None, :]  # (2, W, k, m), C order
-    Gn = G[:, -1]  # (2, k, m) current positions of the group
-    finite = np.isfinite(G[0]) & np.isfinite(G[1])
-    valid = member.T[None] & finite & finite[-1][None]  # (W, k, m) members present at frame k and now
-    Gk = np.where(valid, G, 0.0)
-    cnt = valid.sum(axis=1)  # (W, m)
-    Sk = Gk.sum(axis=2)  # (2, W, m)
-    Sn = (Gn[:, None] * valid).sum(axis=2)  # (Gn is finite: every neighbour is seen now)
-    Skk = (Gk[0] * Gk[0] + Gk[1] * Gk[1]).sum(axis=1)
-    Snk = (Gk[0] * Gn[0] + Gk[1] * Gn[1]).sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # centred sums (same members at both ends): Σ a_k·a_k and Σ a_n·a_k
-        sxx = Skk - (Sk[0] * Sk[0] + Sk[1] * Sk[1]) / cnt
-        s = (Snk - (Sn[0] * Sk[0] + Sn[1] * Sk[1]) / cnt) / sxx  # size_now / size_k
-        spread_px = np.sqrt(np.maximum(sxx, 0.0) / cnt) * f
-    # the line fit over the frames, per track: (m, W) (the sums over W keep the track-major order)
-    cnt, sxx, s, spread_px = cnt.T, sxx.T, s.T, spread_px.T
-    use = (cnt >= conf.min_members) & (spread_px >= conf.min_spread_px) & np.isfinite(s)
-    use[:, -1] = False  # the current frame is the reference (s = 1, x = 0)
-    xk = np.broadcast_to(-np.asarray(t_s, dtype=np.float64), s.shape)
-    wx = np.where(use, xk, 0.0)
-    y = np.where(use, s - 1.0, 0.0)
-    sxx_t = (wx**2).sum(axis=1)
-    n_use = use.sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        eta = (wx * y).sum(axis=1) / sxx_t
-        # per-frame scale noise of the model: both ends' positions, averaged over the members' spread
-        sig_s = np.sqrt(2.0) * (conf.pixel_sigma / f) / np.sqrt(np.where(use, sxx, np.inf))
-        model_se = np.sqrt((np.where(use, wx, 0.0) ** 2 * sig_s**2).sum(axis=1)) / sxx_t
-        resid = np.where(use, y - eta[:, None] * wx, 0.0)
-        resid_se = np.sqrt((resid**2).sum(axis=1) / np.maximum(n_use - 1, 1) / sxx_t)
-    se = np.where(n_use >= 3, np.maximum(model_se, resid_se), model_se * 2.0)
-    ok = (n_use >= 1) & np.isfinite(eta) & np.isfinite(se) & (sxx_t > 0)
+    eta, se, ok, n_last = _group_expansion(
+        X, nb, member, -np.asarray(t_s, dtype=np.float64), f, conf.min_members, conf.min_spread_px,
+        conf.pixel_sigma,
+    )  # fmt: skip
     inv_ttc, sigma, n_members = nan.copy(), nan.copy(), np.zeros(M, np.int64)
     rows = idx_now[ok]
     inv_ttc[rows] = eta[ok]
     sigma[rows] = se[ok]
-    n_members[rows] = cnt[ok, -1]
+    n_members[rows] = n_last[ok]
     return ExpansionResult(inv_ttc, sigma, n_members)
+
+
+@njit(cache=True)
+def _group_expansion(X, nb, member, elapsed_s, f, min_members, min_spread_px, pixel_sigma):
+    """Per group (row of ``nb``): the scale s_k of every earlier frame and the slope η of s_k − 1 over the
+    elapsed time, with its standard error.
+
+    Args:
+        X: (2, W, M) de-rotated normalised observations (NaN = missing).
+        nb: (m, k) track indices of each group, first = the group's own track (seen now).
+        member: (m, k) bool, neighbours that belong to the group.
+        elapsed_s: (W,) t_n − t_k ≥ 0.
+        f: focal length (pixels); min_members, min_spread_px, pixel_sigma: :class:`ExpansionConfig`.
+
+    Returns:
+        (eta (m,), se (m,), ok (m,) bool, members now (m,)).
+    """
+    m, k = nb.shape
+    W = X.shape[1]
+    eta = np.full(m, np.nan)
+    se = np.full(m, np.nan)
+    ok = np.zeros(m, np.bool_)
+    n_last = np.zeros(m, np.int64)
+    s = np.empty(W)
+    sxx = np.empty(W)
+    use = np.zeros(W, np.bool_)
+    for r in range(m):
+        own = nb[r, 0]
+        x0, y0 = X[0, W - 1, own], X[1, W - 1, own]
+        for w in range(W):
+            cnt = 0
+            skx = sky = snx = sny = skk = snk = 0.0
+            for j in range(k):
+                if not member[r, j]:
+                    continue
+                t = nb[r, j]
+                # positions relative to the track's current one (small numbers: the sums do not cancel)
+                ax, ay = X[0, w, t] - x0, X[1, w, t] - y0
+                bx, by = X[0, W - 1, t] - x0, X[1, W - 1, t] - y0
+                if not (np.isfinite(ax) and np.isfinite(ay) and np.isfinite(bx) and np.isfinite(by)):
+                    continue
+                cnt += 1
+                skx += ax
+                sky += ay
+                snx += bx
+                sny += by
+                skk += ax * ax + ay * ay
+                snk += ax * bx + ay * by
+            if w == W - 1:
+                n_last[r] = cnt
+            use[w] = False
+            if cnt == 0 or w == W - 1:  # the current frame is the reference (s = 1, x = 0)
+                continue
+            # centred sums (same members at both ends): Σ a_k·a_k and Σ a_n·a_k
+            sxx[w] = skk - (skx * skx + sky * sky) / cnt
+            s[w] = (snk - (snx * skx + sny * sky) / cnt) / sxx[w] if sxx[w] != 0 else np.nan
+            spread_px = np.sqrt(max(sxx[w], 0.0) / cnt) * f
+            use[w] = cnt >= min_members and spread_px >= min_spread_px and np.isfinite(s[w])
+        # the line through the origin of (elapsed, s − 1)
+        sxx_t = sxy = 0.0
+        n_use = 0
+        for w in range(W):
+            if use[w]:
+                sxx_t += elapsed_s[w] ** 2
+                sxy += elapsed_s[w] * (s[w] - 1.0)
+                n_use += 1
+        if n_use == 0 or not sxx_t > 0:
+            continue
+        e = sxy / sxx_t
+        # per-frame scale noise of the model: both ends' positions, averaged over the members' spread
+        model_var = rss = 0.0
+        for w in range(W):
+            if use[w]:
+                sig_s = np.sqrt(2.0) * (pixel_sigma / f) / np.sqrt(sxx[w])
+                model_var += elapsed_s[w] ** 2 * sig_s**2
+                rss += (s[w] - 1.0 - e * elapsed_s[w]) ** 2
+        model_se = np.sqrt(model_var) / sxx_t
+        if n_use >= 3:
+            resid_se = np.sqrt(rss / (n_use - 1) / sxx_t)
+            err = resid_se if resid_se > model_se else model_se
+            if np.isnan(resid_se) or np.isnan(model_se):
+                err = np.nan
+        else:
+            err = model_se * 2.0
+        if np.isfinite(e) and np.isfinite(err):
+            eta[r], se[r], ok[r] = e, err, True
+    return eta, se, ok, n_last

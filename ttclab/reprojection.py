@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 
 from ttclab.geometry import so3_exp, so3_log, undistort_normalised
 from ttclab.sba import SBAResult
@@ -121,51 +122,91 @@ def resect_translations(
         ``c0``).
     """
     conf = conf or ReprojectionConfig()
-    M, W, _ = rays.shape
-    R = np.asarray(R, np.float64)
-    use = (mask & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]).T  # (W, M)
-    # frame-first layout (W, M, 3): the per-frame sums below are batched matrix products
-    b = _unit_rays(rays)
-    p = np.nan_to_num(landmarks)
-    pk = (p @ np.concatenate(R, axis=1)).reshape(M, W, 3).transpose(1, 0, 2)  # (W, M, 3): R_kᵀ p_j
-    bp = np.einsum("wmi,wmi->wm", b, pk)
-    c = np.asarray(c0, np.float64).copy()
+    rays, use, p = _kernel_inputs(rays, mask, landmarks)
+    W = use.shape[1]
+    R = np.ascontiguousarray(R, np.float64)
+    c0 = np.asarray(c0, np.float64)
+    c = c0.copy()
     thr = conf.huber_px / focal_px
     refined = np.zeros(W, bool)
-    eye = np.eye(3)
     # in camera k's axes (P = I − b̂b̂ᵀ, y = R_kᵀ(p − c_k)): Σ w P y = 0 ⇔ (R_k S_k R_kᵀ) c_k = R_k Σ w P R_kᵀ p
     for _ in range(conf.iterations):
-        y = pk - np.einsum("wi,wij->wj", c, R)[:, None, :]  # (W, M, 3)
-        z = y[..., 2]
-        ok = use & (z > 1e-3)
-        zs = np.where(ok, z, 1.0)
-        by = np.einsum("wmi,wmi->wm", b, y)
-        ang = np.sqrt(np.maximum(np.einsum("wmi,wmi->wm", y, y) - by * by, 0.0)) / zs
-        w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / (zs * zs), 0.0)  # (W, M)
-        wb = w[..., None] * b
-        S = w.sum(axis=1)[:, None, None] * eye - wb.transpose(0, 2, 1) @ b
-        rhs = (w[:, None, :] @ pk)[:, 0] - (bp[:, None, :] @ wb)[:, 0]  # (W, 3)
+        S, rhs, n_ok = _translation_normal_equations(rays, use, p, R, c, thr)
         ev = np.linalg.eigvalsh(S)  # S is symmetric positive semi-definite; a flat one is degenerate
-        good = (ok.sum(axis=1) >= conf.min_points) & (ev[:, 0] > 1e-8 * np.maximum(ev[:, -1], 1e-300))
+        good = (n_ok >= conf.min_points) & (ev[:, 0] > 1e-8 * np.maximum(ev[:, -1], 1e-300))
         if not good.any():
             break
         c_new = c.copy()
         ck = np.linalg.solve(S[good], rhs[good][..., None])[..., 0]  # R_kᵀ c_k
         c_new[good] = np.einsum("wab,wb->wa", R[good], ck)
         c, refined = c_new, good
-    seen = use.any(axis=0)
+    seen = use.any(axis=1)
     depth_scale = float(np.median(np.linalg.norm(p[seen] - c0[-1], axis=1))) if seen.any() else 0.0
     moved = np.linalg.norm(c - c0, axis=1) > conf.max_shift_rel * max(depth_scale, 1e-3)
     c[moved] = c0[moved]
     return c, refined & ~moved
 
 
-def _unit_rays(rays: np.ndarray) -> np.ndarray:
-    """(M, W, 2) normalised observations → (W, M, 3) unit rays (frame-first; missing: the axis ray)."""
+def _kernel_inputs(rays: np.ndarray, mask: np.ndarray, landmarks: np.ndarray):
+    """(M, W, 2) rays and (M, 3) landmarks (NaN → 0) and the (M, W) usable observations (masked in, with a
+    finite ray and landmark), C-contiguous for the kernels."""
+    rays = np.asarray(rays, np.float64)
+    landmarks = np.asarray(landmarks, np.float64)
+    use = np.asarray(mask, bool) & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]
+    return np.nan_to_num(rays), np.ascontiguousarray(use), np.nan_to_num(landmarks)
+
+
+@njit(cache=True, error_model="numpy")
+def _translation_normal_equations(rays, use, p, R, c, thr):
+    """Per frame k: S_k = Σ w (I − b̂ b̂ᵀ) and rhs_k = Σ w (p̃ − (b̂·p̃) b̂), p̃ = R_kᵀ p_j, with the Huber
+    weights w = min(1, thr / angle) / z² at the current centre (R_kᵀ c_k is solved for), and the number of
+    observations in front of the camera."""
     M, W, _ = rays.shape
-    b = np.ones((W, M, 3))
-    b[..., :2] = np.nan_to_num(rays).transpose(1, 0, 2)
-    return b / np.sqrt(np.einsum("wmi,wmi->wm", b, b))[..., None]
+    S = np.zeros((W, 3, 3))
+    rhs = np.zeros((W, 3))
+    n_ok = np.zeros(W, np.int64)
+    for k in range(W):
+        Rk = R[k]
+        ck0 = Rk[0, 0] * c[k, 0] + Rk[1, 0] * c[k, 1] + Rk[2, 0] * c[k, 2]  # R_kᵀ c_k
+        ck1 = Rk[0, 1] * c[k, 0] + Rk[1, 1] * c[k, 1] + Rk[2, 1] * c[k, 2]
+        ck2 = Rk[0, 2] * c[k, 0] + Rk[1, 2] * c[k, 1] + Rk[2, 2] * c[k, 2]
+        sw = s00 = s01 = s02 = s11 = s12 = s22 = r0 = r1 = r2 = 0.0
+        n = 0
+        for j in range(M):
+            if not use[j, k]:
+                continue
+            pj0, pj1, pj2 = p[j, 0], p[j, 1], p[j, 2]
+            pk0 = Rk[0, 0] * pj0 + Rk[1, 0] * pj1 + Rk[2, 0] * pj2
+            pk1 = Rk[0, 1] * pj0 + Rk[1, 1] * pj1 + Rk[2, 1] * pj2
+            pk2 = Rk[0, 2] * pj0 + Rk[1, 2] * pj1 + Rk[2, 2] * pj2
+            y0, y1, y2 = pk0 - ck0, pk1 - ck1, pk2 - ck2
+            if y2 <= 1e-3:
+                continue
+            x, y = rays[j, k, 0], rays[j, k, 1]
+            nrm = np.sqrt(x * x + y * y + 1.0)
+            b0, b1, b2 = x / nrm, y / nrm, 1.0 / nrm
+            by = b0 * y0 + b1 * y1 + b2 * y2
+            ang = np.sqrt(max(y0 * y0 + y1 * y1 + y2 * y2 - by * by, 0.0)) / y2
+            w = min(1.0, thr / max(ang, 1e-12)) / (y2 * y2)
+            bp = b0 * pk0 + b1 * pk1 + b2 * pk2
+            r0 += w * (pk0 - bp * b0)
+            r1 += w * (pk1 - bp * b1)
+            r2 += w * (pk2 - bp * b2)
+            sw += w
+            s00 += w * b0 * b0
+            s01 += w * b0 * b1
+            s02 += w * b0 * b2
+            s11 += w * b1 * b1
+            s12 += w * b1 * b2
+            s22 += w * b2 * b2
+            n += 1
+        S[k, 0, 0], S[k, 1, 1], S[k, 2, 2] = sw - s00, sw - s11, sw - s22
+        S[k, 0, 1] = S[k, 1, 0] = -s01
+        S[k, 0, 2] = S[k, 2, 0] = -s02
+        S[k, 1, 2] = S[k, 2, 1] = -s12
+        rhs[k, 0], rhs[k, 1], rhs[k, 2] = r0, r1, r2
+        n_ok[k] = n
+    return S, rhs, n_ok
 
 
 def resect_poses(
@@ -176,6 +217,7 @@ def resect_poses(
     c0: np.ndarray,
     focal_px: float,
     conf: ReprojectionConfig | None = None,
+    frames: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Camera rotations and centres from bearings to known landmarks (motion-only bundle adjustment).
 
@@ -195,6 +237,7 @@ def resect_poses(
         c0: (W, 3) initial camera centres.
         focal_px: focal length in pixels (sets the Huber threshold in normalised units).
         conf: settings (``iterations`` Gauss–Newton steps, ``huber_px``, ``min_points``).
+        frames: (W,) bool, the frames to solve (default: all); the others are returned unsolved.
 
     Returns:
         (R (W, 3, 3), c (W, 3), solved (W,) bool, residual_px (W,) median angular residual in pixels,
@@ -203,56 +246,23 @@ def resect_poses(
         ``R0``, ``c0`` (the caller's guards judge the others).
     """
     conf = conf or ReprojectionConfig()
-    M, W, _ = rays.shape
-    R = np.asarray(R0, np.float64).copy()
-    c = np.asarray(c0, np.float64).copy()
-    use = (mask & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]).T  # (W, M)
-    b = _unit_rays(rays)
-    p = np.nan_to_num(landmarks)
+    rays, use, p = _kernel_inputs(rays, mask, landmarks)
+    M, W = use.shape
+    if frames is not None:
+        use = use & np.asarray(frames, bool)[None, :]  # frames left out have no observation
+    R = np.array(R0, np.float64, order="C")
+    c = np.array(c0, np.float64, order="C")
     thr = conf.huber_px / focal_px
     refined = np.zeros(W, bool)
     info = np.zeros((W, 6, 6))
-    eye = np.eye(3)
-    # The residual is P y / z with P = I − b bᵀ (the landmark's angular offset from its ray; in any
-    # tangent basis (e1, e2) of the ray its Jacobian rows are (e_a × y, −e_a)). Summed over the basis,
-    # the normal equations need only per-frame moments of y, q = y × b and b:
-    #   H_δδ = Σ w (|y|² I − y yᵀ − q qᵀ),  H_δd = Σ w ([y]× − q bᵀ),  H_dd = Σ w P,
-    #   g_δ = Σ w (b·y) q,                  g_d = −Σ w (y − (b·y) b),
-    # all read from one batched product of F = [y, q, b, b·y, 1] with itself.
-    F = np.empty((W, M, 11))
-    F[..., 6:9] = b
-    F[..., 10] = 1.0
     for it in range(conf.iterations + 2):  # one step more than the translation-only solver: non-linear
-        # R_kᵀ (p_j − c_k) for every frame from one (M, 3) × (3, 3W) product
-        y = (p @ np.concatenate(R, axis=1)).reshape(M, W, 3).transpose(1, 0, 2)
-        y = y - np.einsum("wi,wij->wj", c, R)[:, None, :]
-        z = y[..., 2]
-        ok = use & (z > 1e-3)
-        zs = np.where(ok, z, 1.0)
-        F[..., 0:3] = y
-        q = F[..., 3:6]
-        q[..., 0] = y[..., 1] * b[..., 2] - y[..., 2] * b[..., 1]
-        q[..., 1] = y[..., 2] * b[..., 0] - y[..., 0] * b[..., 2]
-        q[..., 2] = y[..., 0] * b[..., 1] - y[..., 1] * b[..., 0]
-        ang = np.sqrt(np.einsum("wmi,wmi->wm", q, q)) / zs
-        if it == conf.iterations + 1:
-            break  # the last pass only evaluates the residuals of the final poses
-        w = np.where(ok, np.minimum(1.0, thr / np.maximum(ang, 1e-12)) / (zs * zs), 0.0)
-        F[..., 9] = np.einsum("wmi,wmi->wm", b, y)
-        S = (F * w[..., None]).transpose(0, 2, 1) @ F  # (W, 11, 11) weighted moments
-        sw, swy = S[:, 10, 10], S[:, 10, 0:3]
-        yx = np.zeros((W, 3, 3))  # [Σ w y]×
-        yx[:, 0, 1], yx[:, 0, 2], yx[:, 1, 2] = -swy[:, 2], swy[:, 1], -swy[:, 0]
-        yx = yx - yx.transpose(0, 2, 1)
-        H = np.empty((W, 6, 6))
-        H[:, :3, :3] = np.trace(S[:, 0:3, 0:3], axis1=1, axis2=2)[:, None, None] * eye - S[:, 0:3, 0:3]
-        H[:, :3, :3] -= S[:, 3:6, 3:6]
-        H[:, :3, 3:] = yx - S[:, 3:6, 6:9]
-        H[:, 3:, :3] = H[:, :3, 3:].transpose(0, 2, 1)
-        H[:, 3:, 3:] = sw[:, None, None] * eye - S[:, 6:9, 6:9]
-        g = np.concatenate([S[:, 9, 3:6], S[:, 9, 6:9] - swy], axis=1)
+        last = it == conf.iterations + 1  # the last pass only evaluates the residuals of the final poses
+        H, g, ang = _pose_normal_equations(rays, use, p, R, c, thr, not last)
+        n_ok = np.isfinite(ang).sum(axis=1)
+        if last:
+            break
         ev = np.linalg.eigvalsh(H)
-        good = (ok.sum(axis=1) >= conf.min_points) & (ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300))
+        good = (n_ok >= conf.min_points) & (ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300))
         if not good.any():
             break
         info = H
@@ -260,12 +270,11 @@ def resect_poses(
         c[good] += np.einsum("wab,wb->wa", R[good], step[:, 3:])
         R[good] = R[good] @ so3_exp(step[:, :3])
         refined = good
-    # per-frame median of the used residuals: one sort, the unused pushed to the end
-    n_ok = ok.sum(axis=1)
-    srt = np.sort(np.where(ok, ang, np.inf), axis=1) if M else np.full((W, 1), np.inf)
+    # per-frame median of the used residuals (the unused are inf: sorted to the end)
+    srt = np.sort(ang, axis=1) if M else np.full((W, 1), np.inf)
     lo, hi = np.maximum(n_ok - 1, 0) // 2, n_ok // 2
-    frames = np.arange(W)
-    mid = 0.5 * (srt[frames, lo] + srt[frames, np.minimum(hi, max(M - 1, 0))])
+    frame = np.arange(W)
+    mid = 0.5 * (srt[frame, lo] + srt[frame, np.minimum(hi, max(M - 1, 0))])
     resid_px = np.where(n_ok > 0, mid * focal_px, np.inf)
     # the rotation's information with the centre marginalised (Schur complement), in 1/rad² for
     # pixel_sigma_px of keypoint noise (H holds the angular residuals' normal equations)
@@ -275,7 +284,107 @@ def resect_poses(
         k = refined
         info_rot[k] = Hrr[k] - Hrt[k] @ np.linalg.solve(Htt[k], np.swapaxes(Hrt[k], 1, 2))
         info_rot[k] *= (focal_px / conf.pixel_sigma_px) ** 2
+    R[~refined], c[~refined] = np.asarray(R0)[~refined], np.asarray(c0)[~refined]
     return R, c, refined, resid_px, info_rot
+
+
+@njit(cache=True, error_model="numpy")
+def _pose_normal_equations(rays, use, p, R, c, thr, accumulate):
+    """Per frame: the Gauss–Newton normal equations of :func:`resect_poses` at the current poses.
+
+    The residual is P y / z with P = I − b̂ b̂ᵀ (the landmark's angular offset from its ray; in any tangent
+    basis (e1, e2) of the ray its Jacobian rows are (e_a × y, −e_a)). Summed over the basis, with
+    q = y × b̂:
+        H_δδ = Σ w (|y|² I − y yᵀ − q qᵀ),  H_δd = Σ w ([y]× − q b̂ᵀ),  H_dd = Σ w P,
+        g_δ = Σ w (b̂·y) q,                  g_d = Σ w ((b̂·y) b̂ − y),
+    with Huber weights w = min(1, thr / angle) / z². Returns H (W, 6, 6), g (W, 6) (zero without
+    ``accumulate``) and the angular residuals (W, M) in rad (inf where not used or behind the camera).
+    """
+    M, W, _ = rays.shape
+    H = np.zeros((W, 6, 6))
+    g = np.zeros((W, 6))
+    ang = np.full((W, M), np.inf)
+    for k in range(W):
+        Rk = R[k]
+        c0, c1, c2 = c[k, 0], c[k, 1], c[k, 2]
+        # weighted sums (upper triangles of the symmetric blocks)
+        syy = a00 = a01 = a02 = a11 = a12 = a22 = 0.0  # Σ w |y|², Σ w (y yᵀ + q qᵀ)
+        e00 = e01 = e02 = e10 = e11 = e12 = e20 = e21 = e22 = 0.0  # Σ w q b̂ᵀ
+        sy0 = sy1 = sy2 = 0.0  # Σ w y
+        sw = d00 = d01 = d02 = d11 = d12 = d22 = 0.0  # Σ w, Σ w b̂ b̂ᵀ
+        g0 = g1 = g2 = g3 = g4 = g5 = 0.0
+        for j in range(M):
+            if not use[j, k]:
+                continue
+            v0, v1, v2 = p[j, 0] - c0, p[j, 1] - c1, p[j, 2] - c2
+            y0 = Rk[0, 0] * v0 + Rk[1, 0] * v1 + Rk[2, 0] * v2
+            y1 = Rk[0, 1] * v0 + Rk[1, 1] * v1 + Rk[2, 1] * v2
+            y2 = Rk[0, 2] * v0 + Rk[1, 2] * v1 + Rk[2, 2] * v2
+            if y2 <= 1e-3:
+                continue
+            x, y = rays[j, k, 0], rays[j, k, 1]
+            nrm = np.sqrt(x * x + y * y + 1.0)
+            b0, b1, b2 = x / nrm, y / nrm, 1.0 / nrm
+            q0 = y1 * b2 - y2 * b1
+            q1 = y2 * b0 - y0 * b2
+            q2 = y0 * b1 - y1 * b0
+            a = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2) / y2
+            ang[k, j] = a
+            if not accumulate:
+                continue
+            w = min(1.0, thr / max(a, 1e-12)) / (y2 * y2)
+            by = b0 * y0 + b1 * y1 + b2 * y2
+            wy0, wy1, wy2, wq0, wq1, wq2 = w * y0, w * y1, w * y2, w * q0, w * q1, w * q2
+            g0 += by * wq0
+            g1 += by * wq1
+            g2 += by * wq2
+            g3 += w * by * b0 - wy0
+            g4 += w * by * b1 - wy1
+            g5 += w * by * b2 - wy2
+            syy += wy0 * y0 + wy1 * y1 + wy2 * y2
+            a00 += wy0 * y0 + wq0 * q0
+            a01 += wy0 * y1 + wq0 * q1
+            a02 += wy0 * y2 + wq0 * q2
+            a11 += wy1 * y1 + wq1 * q1
+            a12 += wy1 * y2 + wq1 * q2
+            a22 += wy2 * y2 + wq2 * q2
+            e00 += wq0 * b0
+            e01 += wq0 * b1
+            e02 += wq0 * b2
+            e10 += wq1 * b0
+            e11 += wq1 * b1
+            e12 += wq1 * b2
+            e20 += wq2 * b0
+            e21 += wq2 * b1
+            e22 += wq2 * b2
+            sy0 += wy0
+            sy1 += wy1
+            sy2 += wy2
+            sw += w
+            d00 += w * b0 * b0
+            d01 += w * b0 * b1
+            d02 += w * b0 * b2
+            d11 += w * b1 * b1
+            d12 += w * b1 * b2
+            d22 += w * b2 * b2
+        Hk = H[k]
+        # H_δδ = Σ w |y|² I − Σ w (y yᵀ + q qᵀ), H_δd = [Σ w y]× − Σ w q b̂ᵀ, H_dd = Σ w I − Σ w b̂ b̂ᵀ
+        Hk[0, 0], Hk[1, 1], Hk[2, 2] = syy - a00, syy - a11, syy - a22
+        Hk[0, 1] = Hk[1, 0] = -a01
+        Hk[0, 2] = Hk[2, 0] = -a02
+        Hk[1, 2] = Hk[2, 1] = -a12
+        Hk[0, 3], Hk[0, 4], Hk[0, 5] = -e00, -sy2 - e01, sy1 - e02
+        Hk[1, 3], Hk[1, 4], Hk[1, 5] = sy2 - e10, -e11, -sy0 - e12
+        Hk[2, 3], Hk[2, 4], Hk[2, 5] = -sy1 - e20, sy0 - e21, -e22
+        for i in range(3):
+            for e in range(3):
+                Hk[3 + e, i] = Hk[i, 3 + e]
+        Hk[3, 3], Hk[4, 4], Hk[5, 5] = sw - d00, sw - d11, sw - d22
+        Hk[3, 4] = Hk[4, 3] = -d01
+        Hk[3, 5] = Hk[5, 3] = -d02
+        Hk[4, 5] = Hk[5, 4] = -d12
+        g[k, 0], g[k, 1], g[k, 2], g[k, 3], g[k, 4], g[k, 5] = g0, g1, g2, g3, g4, g5
+    return H, g, ang
 
 
 def depth_rotation_information(points_cam: np.ndarray, use: np.ndarray, depth_rel_error: float) -> np.ndarray:
@@ -286,16 +395,44 @@ def depth_rotation_information(points_cam: np.ndarray, use: np.ndarray, depth_re
     marginalised: I_k = Σ_j w_j [q̃_jk]×ᵀ [q̃_jk]×, w_j = 1 / (2 σ²), q̃ = q − q̄_w. A flat, distant or
     sparse point set gives little information; exact depth (error → 0) gives a lot.
     """
-    q = np.nan_to_num(np.asarray(points_cam, np.float64)).transpose(1, 0, 2)  # (W, M, 3)
-    u = np.asarray(use, bool).T
-    z = np.where(u, q[..., 2], 1.0)
-    w = np.where(u & (z > 0), 0.5 / (max(depth_rel_error, 1e-6) * z) ** 2, 0.0)
-    ws = np.maximum(w.sum(axis=1, keepdims=True), 1e-300)
-    qc = q - (np.einsum("wm,wmi->wi", w, q) / ws)[:, None, :]
-    # [a]×ᵀ[a]× = |a|² I − a aᵀ
-    sq = np.einsum("wm,wmi,wmi->w", w, qc, qc)
-    outer = np.einsum("wm,wmi,wmj->wij", w, qc, qc)
-    return sq[:, None, None] * np.eye(3) - outer
+    q = np.asarray(points_cam, np.float64)
+    use = np.asarray(use, bool) & np.isfinite(q).all(axis=2)
+    return _depth_rotation_information(q, use, max(depth_rel_error, 1e-6))
+
+
+@njit(cache=True, error_model="numpy")
+def _depth_rotation_information(q, use, depth_rel_error):
+    """:func:`depth_rotation_information` on (M, W, 3) points and (M, W) usable observations."""
+    M, W, _ = q.shape
+    info = np.zeros((W, 3, 3))
+    for k in range(W):
+        ws = 0.0
+        mu = np.zeros(3)
+        for j in range(M):
+            z = q[j, k, 2]
+            if use[j, k] and z > 0:
+                w = 0.5 / (depth_rel_error * z) ** 2
+                ws += w
+                for a in range(3):
+                    mu[a] += w * q[j, k, a]
+        if ws <= 0:
+            continue
+        mu /= ws
+        # Σ w [q̃]×ᵀ[q̃]× = Σ w (|q̃|² I − q̃ q̃ᵀ), q̃ = q − q̄_w (a second pass: no cancellation)
+        for j in range(M):
+            z = q[j, k, 2]
+            if not (use[j, k] and z > 0):
+                continue
+            w = 0.5 / (depth_rel_error * z) ** 2
+            d0, d1, d2 = q[j, k, 0] - mu[0], q[j, k, 1] - mu[1], q[j, k, 2] - mu[2]
+            info[k, 0, 0] += w * (d1 * d1 + d2 * d2)
+            info[k, 1, 1] += w * (d0 * d0 + d2 * d2)
+            info[k, 2, 2] += w * (d0 * d0 + d1 * d1)
+            info[k, 0, 1] -= w * d0 * d1
+            info[k, 0, 2] -= w * d0 * d2
+            info[k, 1, 2] -= w * d1 * d2
+        info[k, 1, 0], info[k, 2, 0], info[k, 2, 1] = info[k, 0, 1], info[k, 0, 2], info[k, 1, 2]
+    return info
 
 
 def fuse_rotations(R_depth: np.ndarray, R_bearing: np.ndarray, info_depth: np.ndarray,
@@ -358,14 +495,18 @@ def refine_poses(
     if not sba.ok:
         return sba
     conf = conf or ReprojectionConfig()
+    uv = np.asarray(uv, np.float64)
     M, W, _ = uv.shape
-    flat = np.asarray(uv, np.float64).reshape(-1, 2)
-    ok = np.isfinite(flat).all(axis=1)
-    rays = np.full_like(flat, np.nan)
-    if ok.any():
-        rays[ok] = undistort_normalised(flat[ok], K, dist)
+    if dist is None or not np.any(np.asarray(dist)):
+        rays = (uv - K[:2, 2]) / np.diag(K)[:2]  # missing observations stay NaN
+    else:
+        flat = uv.reshape(-1, 2)
+        ok = np.isfinite(flat).all(axis=1)
+        rays = np.full_like(flat, np.nan)
+        if ok.any():
+            rays[ok] = undistort_normalised(flat[ok], K, dist)
+        rays = rays.reshape(M, W, 2)
     use = np.asarray(mask, bool) & np.asarray(sba.inliers, bool)[:, None]
-    rays = rays.reshape(M, W, 2)
     f = float(K[0, 0])
     landmarks = sba.landmarks
     if conf.rotation and conf.anchor == "current" and points_cam is not None:
@@ -378,10 +519,13 @@ def refine_poses(
         R_init = np.broadcast_to(sba.R[-1], sba.R.shape).copy()
         c_init = np.broadcast_to(sba.t[-1], sba.t.shape).copy()
         anchored = use & here[:, None]
-        R, c, solved, resid, info_b = resect_poses(rays, anchored, landmarks, R_init, c_init, f, conf)
+        # the current frame fits its own landmarks exactly: its pose is the BA's
+        earlier = np.arange(W) < W - 1
+        R, c, solved, resid, info_b = resect_poses(
+            rays, anchored, landmarks, R_init, c_init, f, conf, frames=earlier
+        )
         turn = _rotation_angle_deg(R_init, R)
         good = solved & (resid <= conf.huber_px) & (turn <= conf.max_window_rotation_deg)
-        good[-1] = False  # the current frame fits its own landmarks exactly: its pose is the BA's
         R[~good], c[~good] = sba.R[~good], sba.t[~good]
         if depth_rel_error is not None and good.any():
             # the BA's rotation where the depth fixes it better (exact depth, a flat wall), the bearings'
