@@ -165,11 +165,11 @@ def optical_expansion(
         return ExpansionResult(nan, nan.copy(), np.zeros(M, np.int64))
     k = min(conf.neighbours + 1, len(idx_now))
     p_now = now[:, idx_now]  # (2, m)
-    tree = cKDTree(p_now.T)
-    dist_nb, nb = tree.query(p_now.T, k=k)
-    nb = idx_now[nb]  # (m, k) track indices, first = the track itself
     radius = conf.radius_frac * image_width / f
+    # neighbours beyond the radius are never members: the search stops there (missing ones: index m)
+    dist_nb, nb = cKDTree(p_now.T).query(p_now.T, k=k, distance_upper_bound=radius * (1 + 1e-9))
     member = dist_nb <= radius
+    nb = idx_now[np.where(member, nb, 0)]  # (m, k) track indices, first = the track itself
     d = np.asarray(depth_now_m, dtype=np.float64)
     with np.errstate(invalid="ignore"):
         rel = np.abs(d[nb] - d[nb[:, :1]]) / d[nb[:, :1]]

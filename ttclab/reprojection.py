@@ -33,6 +33,7 @@ import numpy as np
 from numba import njit
 
 from ttclab.geometry import so3_exp, so3_log, undistort_normalised
+from ttclab.jit_linalg import cholesky_solve, rodrigues, well_conditioned
 from ttclab.sba import SBAResult
 
 __all__ = [
@@ -108,6 +109,10 @@ def resect_translations(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Camera centres from bearings to known landmarks with known rotations (module docstring).
 
+    Per frame k, ``iterations`` reweighted solves of (Σ w P) R_kᵀ c_k = Σ w P R_kᵀ p (P = I − b̂ b̂ᵀ, the
+    unit ray b̂; y = R_kᵀ (p − c_k): Σ w P y = 0), with Huber weights w = min(1, thr / angle) / z². A frame
+    whose system is too small (``min_points``) or flat (eigenvalue ratio ≤ 1e-8) stops there unrefined.
+
     Args:
         rays: (M, W, 2) undistorted normalised observations (NaN where missing).
         mask: (M, W) bool, observations to use (static landmarks only).
@@ -123,24 +128,12 @@ def resect_translations(
     """
     conf = conf or ReprojectionConfig()
     rays, use, p = _kernel_inputs(rays, mask, landmarks)
-    W = use.shape[1]
-    R = np.ascontiguousarray(R, np.float64)
     c0 = np.asarray(c0, np.float64)
-    c = c0.copy()
-    thr = conf.huber_px / focal_px
-    refined = np.zeros(W, bool)
-    # in camera k's axes (P = I − b̂b̂ᵀ, y = R_kᵀ(p − c_k)): Σ w P y = 0 ⇔ (R_k S_k R_kᵀ) c_k = R_k Σ w P R_kᵀ p
-    for _ in range(conf.iterations):
-        S, rhs, n_ok = _translation_normal_equations(rays, use, p, R, c, thr)
-        ev = np.linalg.eigvalsh(S)  # S is symmetric positive semi-definite; a flat one is degenerate
-        good = (n_ok >= conf.min_points) & (ev[:, 0] > 1e-8 * np.maximum(ev[:, -1], 1e-300))
-        if not good.any():
-            break
-        c_new = c.copy()
-        ck = np.linalg.solve(S[good], rhs[good][..., None])[..., 0]  # R_kᵀ c_k
-        c_new[good] = np.einsum("wab,wb->wa", R[good], ck)
-        c, refined = c_new, good
-    seen = use.any(axis=1)
+    c, refined = _resect_translations_kernel(
+        rays, use, p, np.ascontiguousarray(R, np.float64), c0.copy(), conf.huber_px / focal_px,
+        conf.min_points, conf.iterations,
+    )  # fmt: skip
+    seen = (use & np.isfinite(rays).all(axis=2)).any(axis=1) & np.isfinite(p).all(axis=1)
     depth_scale = float(np.median(np.linalg.norm(p[seen] - c0[-1], axis=1))) if seen.any() else 0.0
     moved = np.linalg.norm(c - c0, axis=1) > conf.max_shift_rel * max(depth_scale, 1e-3)
     c[moved] = c0[moved]
@@ -148,65 +141,77 @@ def resect_translations(
 
 
 def _kernel_inputs(rays: np.ndarray, mask: np.ndarray, landmarks: np.ndarray):
-    """(M, W, 2) rays and (M, 3) landmarks (NaN → 0) and the (M, W) usable observations (masked in, with a
-    finite ray and landmark), C-contiguous for the kernels."""
-    rays = np.asarray(rays, np.float64)
-    landmarks = np.asarray(landmarks, np.float64)
-    use = np.asarray(mask, bool) & np.isfinite(rays).all(axis=2) & np.isfinite(landmarks).all(axis=1)[:, None]
-    return np.nan_to_num(rays), np.ascontiguousarray(use), np.nan_to_num(landmarks)
+    """(M, W, 2) rays, (M, W) mask and (M, 3) landmarks as C-contiguous arrays (the kernels skip
+    observations that are masked out or not finite, :func:`_usable`)."""
+    return (np.ascontiguousarray(rays, np.float64), np.ascontiguousarray(mask, np.bool_),
+            np.ascontiguousarray(landmarks, np.float64))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")
-def _translation_normal_equations(rays, use, p, R, c, thr):
-    """Per frame k: S_k = Σ w (I − b̂ b̂ᵀ) and rhs_k = Σ w (p̃ − (b̂·p̃) b̂), p̃ = R_kᵀ p_j, with the Huber
-    weights w = min(1, thr / angle) / z² at the current centre (R_kᵀ c_k is solved for), and the number of
-    observations in front of the camera."""
+def _usable(rays, use, p, j, k):
+    """Observation (track j, frame k) is masked in and finite, and so is its landmark."""
+    return (use[j, k] and np.isfinite(rays[j, k, 0]) and np.isfinite(rays[j, k, 1])
+            and np.isfinite(p[j, 0]) and np.isfinite(p[j, 1]) and np.isfinite(p[j, 2]))  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _resect_translations_kernel(rays, use, p, R, c, thr, min_points, iterations):
+    """:func:`resect_translations` in place on ``c``; returns it and the refined frames."""
     M, W, _ = rays.shape
-    S = np.zeros((W, 3, 3))
-    rhs = np.zeros((W, 3))
-    n_ok = np.zeros(W, np.int64)
+    refined = np.zeros(W, np.bool_)
+    S = np.empty((3, 3))
+    rhs = np.empty((3, 1))
     for k in range(W):
         Rk = R[k]
         ck0 = Rk[0, 0] * c[k, 0] + Rk[1, 0] * c[k, 1] + Rk[2, 0] * c[k, 2]  # R_kᵀ c_k
         ck1 = Rk[0, 1] * c[k, 0] + Rk[1, 1] * c[k, 1] + Rk[2, 1] * c[k, 2]
         ck2 = Rk[0, 2] * c[k, 0] + Rk[1, 2] * c[k, 1] + Rk[2, 2] * c[k, 2]
-        sw = s00 = s01 = s02 = s11 = s12 = s22 = r0 = r1 = r2 = 0.0
-        n = 0
-        for j in range(M):
-            if not use[j, k]:
-                continue
-            pj0, pj1, pj2 = p[j, 0], p[j, 1], p[j, 2]
-            pk0 = Rk[0, 0] * pj0 + Rk[1, 0] * pj1 + Rk[2, 0] * pj2
-            pk1 = Rk[0, 1] * pj0 + Rk[1, 1] * pj1 + Rk[2, 1] * pj2
-            pk2 = Rk[0, 2] * pj0 + Rk[1, 2] * pj1 + Rk[2, 2] * pj2
-            y0, y1, y2 = pk0 - ck0, pk1 - ck1, pk2 - ck2
-            if y2 <= 1e-3:
-                continue
-            x, y = rays[j, k, 0], rays[j, k, 1]
-            nrm = np.sqrt(x * x + y * y + 1.0)
-            b0, b1, b2 = x / nrm, y / nrm, 1.0 / nrm
-            by = b0 * y0 + b1 * y1 + b2 * y2
-            ang = np.sqrt(max(y0 * y0 + y1 * y1 + y2 * y2 - by * by, 0.0)) / y2
-            w = min(1.0, thr / max(ang, 1e-12)) / (y2 * y2)
-            bp = b0 * pk0 + b1 * pk1 + b2 * pk2
-            r0 += w * (pk0 - bp * b0)
-            r1 += w * (pk1 - bp * b1)
-            r2 += w * (pk2 - bp * b2)
-            sw += w
-            s00 += w * b0 * b0
-            s01 += w * b0 * b1
-            s02 += w * b0 * b2
-            s11 += w * b1 * b1
-            s12 += w * b1 * b2
-            s22 += w * b2 * b2
-            n += 1
-        S[k, 0, 0], S[k, 1, 1], S[k, 2, 2] = sw - s00, sw - s11, sw - s22
-        S[k, 0, 1] = S[k, 1, 0] = -s01
-        S[k, 0, 2] = S[k, 2, 0] = -s02
-        S[k, 1, 2] = S[k, 2, 1] = -s12
-        rhs[k, 0], rhs[k, 1], rhs[k, 2] = r0, r1, r2
-        n_ok[k] = n
-    return S, rhs, n_ok
+        for _ in range(iterations):
+            # S = Σ w (I − b̂ b̂ᵀ) (upper triangle), rhs = Σ w (p̃ − (b̂·p̃) b̂), p̃ = R_kᵀ p_j
+            sw = s00 = s01 = s02 = s11 = s12 = s22 = r0 = r1 = r2 = 0.0
+            n_ok = 0
+            for j in range(M):
+                if not _usable(rays, use, p, j, k):
+                    continue
+                pj0, pj1, pj2 = p[j, 0], p[j, 1], p[j, 2]
+                pk0 = Rk[0, 0] * pj0 + Rk[1, 0] * pj1 + Rk[2, 0] * pj2
+                pk1 = Rk[0, 1] * pj0 + Rk[1, 1] * pj1 + Rk[2, 1] * pj2
+                pk2 = Rk[0, 2] * pj0 + Rk[1, 2] * pj1 + Rk[2, 2] * pj2
+                y0, y1, y2 = pk0 - ck0, pk1 - ck1, pk2 - ck2
+                if y2 <= 1e-3:
+                    continue
+                x, y = rays[j, k, 0], rays[j, k, 1]
+                nrm = np.sqrt(x * x + y * y + 1.0)
+                b0, b1, b2 = x / nrm, y / nrm, 1.0 / nrm
+                by = b0 * y0 + b1 * y1 + b2 * y2
+                ang = np.sqrt(max(y0 * y0 + y1 * y1 + y2 * y2 - by * by, 0.0)) / y2
+                w = min(1.0, thr / max(ang, 1e-12)) / (y2 * y2)
+                bp = b0 * pk0 + b1 * pk1 + b2 * pk2
+                r0 += w * (pk0 - bp * b0)
+                r1 += w * (pk1 - bp * b1)
+                r2 += w * (pk2 - bp * b2)
+                sw += w
+                s00 += w * b0 * b0
+                s01 += w * b0 * b1
+                s02 += w * b0 * b2
+                s11 += w * b1 * b1
+                s12 += w * b1 * b2
+                s22 += w * b2 * b2
+                n_ok += 1
+            S[0, 0], S[1, 1], S[2, 2] = sw - s00, sw - s11, sw - s22
+            S[0, 1] = S[1, 0] = -s01
+            S[0, 2] = S[2, 0] = -s02
+            S[1, 2] = S[2, 1] = -s12
+            rhs[0, 0], rhs[1, 0], rhs[2, 0] = r0, r1, r2
+            if n_ok < min_points or not well_conditioned(S, 1e-8):
+                refined[k] = False
+                break
+            ck = cholesky_solve(S, rhs)  # R_kᵀ c_k
+            ck0, ck1, ck2 = ck[0, 0], ck[1, 0], ck[2, 0]
+            for i in range(3):
+                c[k, i] = Rk[i, 0] * ck0 + Rk[i, 1] * ck1 + Rk[i, 2] * ck2
+            refined[k] = True
+    return c, refined
 
 
 def resect_poses(
@@ -227,7 +232,8 @@ def resect_poses(
     while near points fix the translation. Per frame k, Gauss–Newton on the angular residuals of
     :func:`resect_translations` over (δ_k, d_k), with R_k ← R_k Exp(δ_k) and c_k ← c_k + R_k d_k, and
     the Jacobian of y = R_kᵀ (p − c_k): ∂y/∂δ = [y]×, ∂y/∂d = −I (Triggs et al., "Bundle Adjustment — A
-    Modern Synthesis", 1999, for the motion-only case of bundle adjustment).
+    Modern Synthesis", 1999, for the motion-only case of bundle adjustment). A frame whose normal
+    equations are too small (``min_points``) or flat (eigenvalue ratio ≤ 1e-9) stops there unsolved.
 
     Args:
         rays: (M, W, 2) undistorted normalised observations (NaN where missing).
@@ -247,144 +253,152 @@ def resect_poses(
     """
     conf = conf or ReprojectionConfig()
     rays, use, p = _kernel_inputs(rays, mask, landmarks)
-    M, W = use.shape
-    if frames is not None:
-        use = use & np.asarray(frames, bool)[None, :]  # frames left out have no observation
     R = np.array(R0, np.float64, order="C")
     c = np.array(c0, np.float64, order="C")
-    thr = conf.huber_px / focal_px
-    refined = np.zeros(W, bool)
-    info = np.zeros((W, 6, 6))
-    for it in range(conf.iterations + 2):  # one step more than the translation-only solver: non-linear
-        last = it == conf.iterations + 1  # the last pass only evaluates the residuals of the final poses
-        H, g, ang = _pose_normal_equations(rays, use, p, R, c, thr, not last)
-        n_ok = np.isfinite(ang).sum(axis=1)
-        if last:
-            break
-        ev = np.linalg.eigvalsh(H)
-        good = (n_ok >= conf.min_points) & (ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300))
-        if not good.any():
-            break
-        info = H
-        step = np.linalg.solve(H[good], -g[good][..., None])[..., 0]
-        c[good] += np.einsum("wab,wb->wa", R[good], step[:, 3:])
-        R[good] = R[good] @ so3_exp(step[:, :3])
-        refined = good
+    todo = np.ones(len(R), np.bool_) if frames is None else np.asarray(frames, np.bool_)
+    solved, ang, info_rot = _resect_poses_kernel(
+        rays, use, p, R, c, conf.huber_px / focal_px, conf.min_points, conf.iterations, todo
+    )
     # per-frame median of the used residuals (the unused are inf: sorted to the end)
+    M, W = use.shape
+    n_ok = np.isfinite(ang).sum(axis=1)
     srt = np.sort(ang, axis=1) if M else np.full((W, 1), np.inf)
     lo, hi = np.maximum(n_ok - 1, 0) // 2, n_ok // 2
-    frame = np.arange(W)
-    mid = 0.5 * (srt[frame, lo] + srt[frame, np.minimum(hi, max(M - 1, 0))])
+    mid = 0.5 * (srt[np.arange(W), lo] + srt[np.arange(W), np.minimum(hi, max(M - 1, 0))])
     resid_px = np.where(n_ok > 0, mid * focal_px, np.inf)
-    # the rotation's information with the centre marginalised (Schur complement), in 1/rad² for
-    # pixel_sigma_px of keypoint noise (H holds the angular residuals' normal equations)
-    Hrr, Hrt, Htt = info[:, :3, :3], info[:, :3, 3:], info[:, 3:, 3:]
-    info_rot = np.zeros((W, 3, 3))
-    if refined.any():
-        k = refined
-        info_rot[k] = Hrr[k] - Hrt[k] @ np.linalg.solve(Htt[k], np.swapaxes(Hrt[k], 1, 2))
-        info_rot[k] *= (focal_px / conf.pixel_sigma_px) ** 2
-    R[~refined], c[~refined] = np.asarray(R0)[~refined], np.asarray(c0)[~refined]
-    return R, c, refined, resid_px, info_rot
+    R[~solved], c[~solved] = np.asarray(R0)[~solved], np.asarray(c0)[~solved]
+    return R, c, solved, resid_px, info_rot * (focal_px / conf.pixel_sigma_px) ** 2
 
 
 @njit(cache=True, error_model="numpy")
-def _pose_normal_equations(rays, use, p, R, c, thr, accumulate):
-    """Per frame: the Gauss–Newton normal equations of :func:`resect_poses` at the current poses.
+def _resect_poses_kernel(rays, use, p, R, c, thr, min_points, iterations, frames):
+    """:func:`resect_poses` in place on ``R``, ``c``.
 
     The residual is P y / z with P = I − b̂ b̂ᵀ (the landmark's angular offset from its ray; in any tangent
     basis (e1, e2) of the ray its Jacobian rows are (e_a × y, −e_a)). Summed over the basis, with
-    q = y × b̂:
+    q = y × b̂ the normal equations are
         H_δδ = Σ w (|y|² I − y yᵀ − q qᵀ),  H_δd = Σ w ([y]× − q b̂ᵀ),  H_dd = Σ w P,
         g_δ = Σ w (b̂·y) q,                  g_d = Σ w ((b̂·y) b̂ − y),
-    with Huber weights w = min(1, thr / angle) / z². Returns H (W, 6, 6), g (W, 6) (zero without
-    ``accumulate``) and the angular residuals (W, M) in rad (inf where not used or behind the camera).
+    with Huber weights w = min(1, thr / angle) / z². Returns solved (W,), the angular residuals (W, M) in
+    rad after the last step (inf where not used or behind the camera) and the rotation's information
+    (W, 3, 3) with the centre marginalised (Schur complement), for unit angular noise (zero where not
+    solved).
     """
     M, W, _ = rays.shape
-    H = np.zeros((W, 6, 6))
-    g = np.zeros((W, 6))
+    solved = np.zeros(W, np.bool_)
     ang = np.full((W, M), np.inf)
+    info_rot = np.zeros((W, 3, 3))
+    H = np.empty((6, 6))
+    g = np.empty((6, 1))
+    Rn = np.empty((3, 3))
     for k in range(W):
-        Rk = R[k]
-        c0, c1, c2 = c[k, 0], c[k, 1], c[k, 2]
-        # weighted sums (upper triangles of the symmetric blocks)
-        syy = a00 = a01 = a02 = a11 = a12 = a22 = 0.0  # Σ w |y|², Σ w (y yᵀ + q qᵀ)
-        e00 = e01 = e02 = e10 = e11 = e12 = e20 = e21 = e22 = 0.0  # Σ w q b̂ᵀ
-        sy0 = sy1 = sy2 = 0.0  # Σ w y
-        sw = d00 = d01 = d02 = d11 = d12 = d22 = 0.0  # Σ w, Σ w b̂ b̂ᵀ
-        g0 = g1 = g2 = g3 = g4 = g5 = 0.0
-        for j in range(M):
-            if not use[j, k]:
-                continue
-            v0, v1, v2 = p[j, 0] - c0, p[j, 1] - c1, p[j, 2] - c2
-            y0 = Rk[0, 0] * v0 + Rk[1, 0] * v1 + Rk[2, 0] * v2
-            y1 = Rk[0, 1] * v0 + Rk[1, 1] * v1 + Rk[2, 1] * v2
-            y2 = Rk[0, 2] * v0 + Rk[1, 2] * v1 + Rk[2, 2] * v2
-            if y2 <= 1e-3:
-                continue
-            x, y = rays[j, k, 0], rays[j, k, 1]
-            nrm = np.sqrt(x * x + y * y + 1.0)
-            b0, b1, b2 = x / nrm, y / nrm, 1.0 / nrm
-            q0 = y1 * b2 - y2 * b1
-            q1 = y2 * b0 - y0 * b2
-            q2 = y0 * b1 - y1 * b0
-            a = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2) / y2
-            ang[k, j] = a
-            if not accumulate:
-                continue
-            w = min(1.0, thr / max(a, 1e-12)) / (y2 * y2)
-            by = b0 * y0 + b1 * y1 + b2 * y2
-            wy0, wy1, wy2, wq0, wq1, wq2 = w * y0, w * y1, w * y2, w * q0, w * q1, w * q2
-            g0 += by * wq0
-            g1 += by * wq1
-            g2 += by * wq2
-            g3 += w * by * b0 - wy0
-            g4 += w * by * b1 - wy1
-            g5 += w * by * b2 - wy2
-            syy += wy0 * y0 + wy1 * y1 + wy2 * y2
-            a00 += wy0 * y0 + wq0 * q0
-            a01 += wy0 * y1 + wq0 * q1
-            a02 += wy0 * y2 + wq0 * q2
-            a11 += wy1 * y1 + wq1 * q1
-            a12 += wy1 * y2 + wq1 * q2
-            a22 += wy2 * y2 + wq2 * q2
-            e00 += wq0 * b0
-            e01 += wq0 * b1
-            e02 += wq0 * b2
-            e10 += wq1 * b0
-            e11 += wq1 * b1
-            e12 += wq1 * b2
-            e20 += wq2 * b0
-            e21 += wq2 * b1
-            e22 += wq2 * b2
-            sy0 += wy0
-            sy1 += wy1
-            sy2 += wy2
-            sw += w
-            d00 += w * b0 * b0
-            d01 += w * b0 * b1
-            d02 += w * b0 * b2
-            d11 += w * b1 * b1
-            d12 += w * b1 * b2
-            d22 += w * b2 * b2
-        Hk = H[k]
-        # H_δδ = Σ w |y|² I − Σ w (y yᵀ + q qᵀ), H_δd = [Σ w y]× − Σ w q b̂ᵀ, H_dd = Σ w I − Σ w b̂ b̂ᵀ
-        Hk[0, 0], Hk[1, 1], Hk[2, 2] = syy - a00, syy - a11, syy - a22
-        Hk[0, 1] = Hk[1, 0] = -a01
-        Hk[0, 2] = Hk[2, 0] = -a02
-        Hk[1, 2] = Hk[2, 1] = -a12
-        Hk[0, 3], Hk[0, 4], Hk[0, 5] = -e00, -sy2 - e01, sy1 - e02
-        Hk[1, 3], Hk[1, 4], Hk[1, 5] = sy2 - e10, -e11, -sy0 - e12
-        Hk[2, 3], Hk[2, 4], Hk[2, 5] = -sy1 - e20, sy0 - e21, -e22
-        for i in range(3):
-            for e in range(3):
-                Hk[3 + e, i] = Hk[i, 3 + e]
-        Hk[3, 3], Hk[4, 4], Hk[5, 5] = sw - d00, sw - d11, sw - d22
-        Hk[3, 4] = Hk[4, 3] = -d01
-        Hk[3, 5] = Hk[5, 3] = -d02
-        Hk[4, 5] = Hk[5, 4] = -d12
-        g[k, 0], g[k, 1], g[k, 2], g[k, 3], g[k, 4], g[k, 5] = g0, g1, g2, g3, g4, g5
-    return H, g, ang
+        if not frames[k]:
+            continue
+        n_ok = 0
+        for it in range(iterations + 2):  # one step more than the translation-only solver: non-linear
+            last = it == iterations + 1  # the last pass only evaluates the residuals of the final pose
+            Rk = R[k]
+            c0, c1, c2 = c[k, 0], c[k, 1], c[k, 2]
+            # weighted sums (upper triangles of the symmetric blocks)
+            syy = a00 = a01 = a02 = a11 = a12 = a22 = 0.0  # Σ w |y|², Σ w (y yᵀ + q qᵀ)
+            e00 = e01 = e02 = e10 = e11 = e12 = e20 = e21 = e22 = 0.0  # Σ w q b̂ᵀ
+            sy0 = sy1 = sy2 = 0.0  # Σ w y
+            sw = d00 = d01 = d02 = d11 = d12 = d22 = 0.0  # Σ w, Σ w b̂ b̂ᵀ
+            g0 = g1 = g2 = g3 = g4 = g5 = 0.0
+            n_ok = 0
+            for j in range(M):
+                if not _usable(rays, use, p, j, k):
+                    continue
+                v0, v1, v2 = p[j, 0] - c0, p[j, 1] - c1, p[j, 2] - c2
+                y0 = Rk[0, 0] * v0 + Rk[1, 0] * v1 + Rk[2, 0] * v2
+                y1 = Rk[0, 1] * v0 + Rk[1, 1] * v1 + Rk[2, 1] * v2
+                y2 = Rk[0, 2] * v0 + Rk[1, 2] * v1 + Rk[2, 2] * v2
+                if y2 <= 1e-3:
+                    continue
+                x, y = rays[j, k, 0], rays[j, k, 1]
+                nrm = np.sqrt(x * x + y * y + 1.0)
+                b0, b1, b2 = x / nrm, y / nrm, 1.0 / nrm
+                q0 = y1 * b2 - y2 * b1
+                q1 = y2 * b0 - y0 * b2
+                q2 = y0 * b1 - y1 * b0
+                a = np.sqrt(q0 * q0 + q1 * q1 + q2 * q2) / y2
+                ang[k, j] = a
+                n_ok += 1
+                if last:
+                    continue
+                w = min(1.0, thr / max(a, 1e-12)) / (y2 * y2)
+                by = b0 * y0 + b1 * y1 + b2 * y2
+                wy0, wy1, wy2, wq0, wq1, wq2 = w * y0, w * y1, w * y2, w * q0, w * q1, w * q2
+                g0 += by * wq0
+                g1 += by * wq1
+                g2 += by * wq2
+                g3 += w * by * b0 - wy0
+                g4 += w * by * b1 - wy1
+                g5 += w * by * b2 - wy2
+                syy += wy0 * y0 + wy1 * y1 + wy2 * y2
+                a00 += wy0 * y0 + wq0 * q0
+                a01 += wy0 * y1 + wq0 * q1
+                a02 += wy0 * y2 + wq0 * q2
+                a11 += wy1 * y1 + wq1 * q1
+                a12 += wy1 * y2 + wq1 * q2
+                a22 += wy2 * y2 + wq2 * q2
+                e00 += wq0 * b0
+                e01 += wq0 * b1
+                e02 += wq0 * b2
+                e10 += wq1 * b0
+                e11 += wq1 * b1
+                e12 += wq1 * b2
+                e20 += wq2 * b0
+                e21 += wq2 * b1
+                e22 += wq2 * b2
+                sy0 += wy0
+                sy1 += wy1
+                sy2 += wy2
+                sw += w
+                d00 += w * b0 * b0
+                d01 += w * b0 * b1
+                d02 += w * b0 * b2
+                d11 += w * b1 * b1
+                d12 += w * b1 * b2
+                d22 += w * b2 * b2
+            if last:
+                break
+            # H_δδ = Σ w |y|² I − Σ w (y yᵀ + q qᵀ), H_δd = [Σ w y]× − Σ w q b̂ᵀ, H_dd = Σ w I − Σ w b̂ b̂ᵀ
+            H[0, 0], H[1, 1], H[2, 2] = syy - a00, syy - a11, syy - a22
+            H[0, 1] = H[1, 0] = -a01
+            H[0, 2] = H[2, 0] = -a02
+            H[1, 2] = H[2, 1] = -a12
+            H[0, 3], H[0, 4], H[0, 5] = -e00, -sy2 - e01, sy1 - e02
+            H[1, 3], H[1, 4], H[1, 5] = sy2 - e10, -e11, -sy0 - e12
+            H[2, 3], H[2, 4], H[2, 5] = -sy1 - e20, sy0 - e21, -e22
+            for i in range(3):
+                for e in range(3):
+                    H[3 + e, i] = H[i, 3 + e]
+            H[3, 3], H[4, 4], H[5, 5] = sw - d00, sw - d11, sw - d22
+            H[3, 4] = H[4, 3] = -d01
+            H[3, 5] = H[5, 3] = -d02
+            H[4, 5] = H[5, 4] = -d12
+            g[0, 0], g[1, 0], g[2, 0], g[3, 0], g[4, 0], g[5, 0] = -g0, -g1, -g2, -g3, -g4, -g5
+            if n_ok < min_points or not well_conditioned(H, 1e-9):
+                solved[k] = False
+                break
+            step = cholesky_solve(H, g)
+            for i in range(3):
+                c[k, i] += Rk[i, 0] * step[3, 0] + Rk[i, 1] * step[4, 0] + Rk[i, 2] * step[5, 0]
+            E = rodrigues(step[0, 0], step[1, 0], step[2, 0])
+            for i in range(3):  # R_k ← R_k Exp(δ)
+                for e in range(3):
+                    Rn[i, e] = Rk[i, 0] * E[0, e] + Rk[i, 1] * E[1, e] + Rk[i, 2] * E[2, e]
+            R[k] = Rn
+            # the rotation's information with the centre marginalised: H_δδ − H_δd H_dd⁻¹ H_dδ
+            X = cholesky_solve(H[3:, 3:].copy(), H[3:, :3].copy())
+            for i in range(3):
+                for e in range(3):
+                    info_rot[k, i, e] = H[i, e] - (H[i, 3] * X[0, e] + H[i, 4] * X[1, e] + H[i, 5] * X[2, e])
+            solved[k] = True
+        if not solved[k]:
+            info_rot[k] = 0.0
+    return solved, ang, info_rot
 
 
 def depth_rotation_information(points_cam: np.ndarray, use: np.ndarray, depth_rel_error: float) -> np.ndarray:

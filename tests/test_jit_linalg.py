@@ -1,0 +1,37 @@
+"""``ttclab.jit_linalg``: the compiled 3 × 3 / 6 × 6 routines against numpy's LAPACK and scipy's rotations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from ttclab.jit_linalg import cholesky_solve, eig_extremes, rodrigues, well_conditioned
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_eig_extremes_and_cholesky_solve_match_lapack(n):
+    rng = np.random.default_rng(n)
+    for _ in range(50):
+        A = rng.normal(size=(n, n))
+        A = A @ A.T * 10.0 ** rng.uniform(-3, 3)
+        u = rng.normal(size=n)
+        A += 1e6 * np.abs(A).max() * np.outer(u, u) * (rng.random() < 0.3)  # badly conditioned ones too
+        ev = np.linalg.eigvalsh(A)
+        lo, hi = eig_extremes(A)
+        assert abs(lo - ev[0]) <= 1e-13 * ev[-1] and abs(hi - ev[-1]) <= 1e-13 * ev[-1]
+        B = rng.normal(size=(n, 2))
+        np.testing.assert_allclose(cholesky_solve(A, B), np.linalg.solve(A, B), rtol=1e-6, atol=1e-9)
+
+
+def test_well_conditioned_is_the_eigenvalue_ratio():
+    A = np.diag([1.0, 1.0, 1e-7])
+    assert well_conditioned(A, 1e-8) and not well_conditioned(A, 1e-6)
+    assert not well_conditioned(np.zeros((6, 6)), 1e-9)  # no information at all
+    flat = np.diag([2.0, 3.0, 0.0])  # a plane of points: one direction unconstrained
+    assert not well_conditioned(flat, 1e-8)
+
+
+@pytest.mark.parametrize("v", [(0.0, 0.0, 0.0), (1e-10, -2e-10, 0.0), (0.3, -0.2, 0.1), (0.0, 3.0, 0.0)])
+def test_rodrigues_matches_scipy(v):
+    np.testing.assert_allclose(rodrigues(*v), Rotation.from_rotvec(v).as_matrix(), atol=1e-15)
