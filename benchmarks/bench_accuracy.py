@@ -194,7 +194,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="the CI-sized eval-quick set (<= 4 s, 256x160)")
     ap.add_argument("--presets", nargs="+", default=None, help="only these presets of the scene set")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--work", default=None, help="work folder, kept (default: a temporary folder, removed)")
+    ap.add_argument("--work", default=None, help="work folder, kept (default: a temporary folder, removed); "
+                    "a reused one keeps scenes, caches and the finished runs of the same settings and code")
     ap.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS, help=f"of {sorted(VARIANTS)}")
     ap.add_argument("--depth", nargs="+", default=DEFAULT_DEPTHS, help="depth back-ends (synthetic runs)")
     ap.add_argument("--tum", nargs="*", default=DEFAULT_TUM, help="variants run on TUM (none: skip)")
@@ -232,7 +233,7 @@ def run_all(args: argparse.Namespace, work: Path) -> None:
             t = time.perf_counter()
             runs = {
                 seed: experiments.run_many(conf, folders, work / "runs" / f"{name}_{depth}", jobs=args.jobs,
-                                           names=[s.name for s in folders])
+                                           names=[s.name for s in folders], overwrite=True)
                 for seed, folders in by_seed.items()
             }  # fmt: skip
             seconds = time.perf_counter() - t

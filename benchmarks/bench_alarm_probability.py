@@ -39,7 +39,9 @@ def run_group(specs: list[tuple], conf, work: Path, jobs: int) -> list[Path]:
     """Synthesize the scenes of ``specs`` and run ``conf`` on them (complete runs are reused)."""
     scenes = experiments.synthesize_scenes(specs, work / "scenes", jobs=jobs)
     tag = f"default_{conf.depth}"
-    return experiments.run_many(conf, scenes, work / "runs" / tag, jobs=jobs, names=[s.name for s in scenes])
+    # a reused work folder: finished runs of this configuration and code are kept, others replaced
+    return experiments.run_many(conf, scenes, work / "runs" / tag, jobs=jobs, names=[s.name for s in scenes],
+                                overwrite=True)
 
 
 def choose(sweep, min_threshold: float = 0.5) -> float:

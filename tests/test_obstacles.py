@@ -163,25 +163,6 @@ def test_obstacle_rule_ignores_isolated_fast_tracks_and_catches_a_group():
     assert dec.chosen_track_id >= 60  # a member of the group
 
 
-def test_components_match_scipy_connected_components():
-    """The union-find labels are scipy's: the same count, labels in the order of their smallest node."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    from ttclab.obstacles import _components
-
-    rng = np.random.default_rng(0)
-    for n in [1, 2, 5, 40, 200]:
-        for n_edges in [0, n // 2, n, 3 * n]:
-            i, j = rng.integers(0, n, (2, n_edges))
-            keep = i < j
-            i, j = i[keep], j[keep]
-            want = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)
-            got = _components(n, i, j)
-            assert got[0] == want[0]
-            np.testing.assert_array_equal(got[1], want[1])
-
-
 def _brute_force_groups(p: np.ndarray, link_m: float, link_rel: float) -> tuple[int, np.ndarray]:
     """Every pair tested against its own link distance, components by scipy (numbered by first point)."""
     from scipy.sparse import coo_matrix

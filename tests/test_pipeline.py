@@ -13,6 +13,7 @@ from ttclab import decision, evaluate, experiments, pipeline
 from ttclab.__main__ import main as cli
 from ttclab.config import PipelineConfig
 from ttclab.features.matching import filter_matches_motion
+from ttclab.provenance import source_digest
 from ttclab.tracking import sample_depth
 
 # A fast wall approach: 2 m/s from 8 m, stopping 0.5 m before the wall (~137 frames at 320x200).
@@ -231,6 +232,24 @@ def test_resume_gives_identical_outputs(wall, tmp_path, cache_dir):
     # a different configuration in the same folder is refused
     with pytest.raises(ValueError, match="another configuration"):
         pipeline.main(conf.replace(**{"tracking.window": 4}), wall, part, frames=30)
+
+
+def test_a_finished_run_of_other_code_is_not_reused(wall, tmp_path, cache_dir, monkeypatch):
+    """A run folder made by other ttclab code (another source digest) is refused, or rerun with
+    ``overwrite``; the same code skips its finished run."""
+    conf = _exact_depth_conf(cache_dir)
+    out = pipeline.main(conf, wall, tmp_path / "run", frames=12)
+    digest = json.loads((out / "run.json").read_text())["config_digest"]
+    assert digest == f"{conf.digest()}+{source_digest()}"
+    mtime = (out / "frames.csv").stat().st_mtime_ns
+    pipeline.main(conf, wall, out, frames=12)  # same code: the finished run is kept
+    assert (out / "frames.csv").stat().st_mtime_ns == mtime
+    monkeypatch.setattr(pipeline, "source_digest", lambda: "0123456789ab")  # as if the code had changed
+    with pytest.raises(ValueError, match="ttclab code"):
+        pipeline.main(conf, wall, out, frames=12)
+    pipeline.main(conf, wall, out, frames=12, overwrite=True)
+    assert json.loads((out / "run.json").read_text())["config_digest"] == f"{conf.digest()}+0123456789ab"
+    assert (out / "frames.csv").stat().st_mtime_ns != mtime
 
 
 def test_dask_executor_matches_serial(wall, tmp_path, cache_dir):

@@ -1,4 +1,5 @@
-"""The caches of a run: depth maps and keypoints per frame, keyed by the sequence and the back-end options.
+"""The caches of a run: depth maps and keypoints per frame, keyed by the sequence, the back-end options and
+the back-end's code (``ttclab.provenance.source_digest``: an edited back-end never reads its old output).
 
 Reruns and sweeps (``ttclab.experiments.sweep``) skip the expensive stages: depth maps go through the
 depth ``cache`` back-end (``ttclab.depth``), keypoints through :class:`FeatureCache`.
@@ -19,6 +20,7 @@ import numpy as np
 from ttclab.config import PipelineConfig, plain
 from ttclab.depth import CacheConfig, make_depth_backend
 from ttclab.features import FeatureConfig, Features
+from ttclab.provenance import source_digest
 
 __all__ = ["FeatureCache", "depth_backend", "depth_key", "sequence_identity"]
 
@@ -37,6 +39,7 @@ class FeatureCache:
         key.pop("match_lags", None)  # matching options do not change the detections
         key.pop("torch_threads", None)
         key.pop("device", None)
+        key["_code"] = source_digest("features", "data")  # the detector's code and the image decoding
         digest = hashlib.sha1(json.dumps(plain(key), sort_keys=True).encode()).hexdigest()[:10]
         self.folder = Path(root) / "features" / seq_name / f"{frontend}_{digest}"
 
@@ -87,7 +90,7 @@ def depth_backend(conf: PipelineConfig, seq):
 
 def depth_key(conf: PipelineConfig) -> str:
     """Cache key of the depth maps: back-end name + hash of its options (different noise levels must not
-    share entries)."""
+    share entries) and of the code that computes them (``ttclab.provenance``)."""
     sub = {
         "sensor": "sensor",
         "stereo-sgbm": "stereo",
@@ -100,5 +103,6 @@ def depth_key(conf: PipelineConfig) -> str:
     if conf.depth == "simulated-monocular":
         opts["_sensor"] = dataclasses.asdict(conf.depth_conf.sensor)
     opts["_min_depth_m"] = conf.depth_conf.min_depth_m
+    opts["_code"] = source_digest("depth", "data", "geometry.py")  # the back-ends, decoding, projection
     return f"{conf.depth}-" + hashlib.sha1(json.dumps(plain(opts), sort_keys=True).encode()).hexdigest()[:8]
 

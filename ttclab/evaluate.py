@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ttclab.provenance import source_digest
 from ttclab.runs import load_predictions, read_run_meta
 from ttclab.tables import (
     TABLE1_ROWS,
@@ -182,7 +183,9 @@ def _float(x) -> float:
 
 
 def _label_key(seq_path: str, conf: EvalConfig) -> str:
-    payload = json.dumps([str(seq_path), conf.label_source, conf.labels, conf.alarm_ttc_s], sort_keys=True)
+    code = source_digest("labels.py", "evaluate.py", "data", "geometry.py")  # the code that computes them
+    payload = json.dumps([str(seq_path), conf.label_source, conf.labels, conf.alarm_ttc_s, code],
+                         sort_keys=True)  # fmt: skip
     return hashlib.sha1(payload.encode()).hexdigest()[:12]
 
 

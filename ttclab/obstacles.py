@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 from scipy.special import ndtr
 
@@ -370,34 +371,11 @@ def combine_cues(eta_d: float, sig_d: float, eta_e: float, sig_e: float) -> tupl
     return float(eta), float(sig)
 
 
-def _components(n: int, i: np.ndarray, j: np.ndarray) -> tuple[int, np.ndarray]:
-    """Connected components of the undirected graph on n nodes with edges (i, j).
-
-    Union-find with pointer jumping (a few vectorised rounds; scipy's csgraph costs more in input checks
-    at these sizes). Each node's root becomes the smallest node of its component.
-
-    Returns:
-        (number of components, (n,) labels numbered in the order of their smallest node, as
-        ``scipy.sparse.csgraph.connected_components``).
-    """
-    root = np.arange(n)
-    while True:
-        ri, rj = root[i], root[j]
-        hook = ri != rj
-        if not hook.any():
-            break
-        np.minimum.at(root, np.maximum(ri, rj)[hook], np.minimum(ri, rj)[hook])
-        while True:  # every node to its root
-            up = root[root]
-            if np.array_equal(up, root):
-                break
-            root = up
-    is_root = root == np.arange(n)
-    return int(is_root.sum()), (np.cumsum(is_root) - 1)[root]
-
-
 def link_components(points: np.ndarray, link_m: float, link_rel: float) -> tuple[int, np.ndarray]:
     """Groups of 3D points linked when closer than ``link_m + link_rel · z`` (z the nearer one's depth).
+
+    Every pair within the largest link distance along x is tested exactly (a sweep over the points sorted
+    by x), and linked pairs are merged by union-find.
 
     Args:
         points: (n, 3) finite positions in camera axes (z = depth, m).
@@ -405,27 +383,52 @@ def link_components(points: np.ndarray, link_m: float, link_rel: float) -> tuple
     Returns:
         (number of groups, (n,) labels 0..groups−1, numbered in the order of their first point).
     """
-    p = np.asarray(points, np.float64)
-    n = len(p)
-    if n == 0:
+    p = np.ascontiguousarray(points, np.float64)
+    if len(p) == 0:
         return 0, np.zeros(0, np.int64)
-    z = p[:, 2]
-    tree = cKDTree(p)
-    # pairs closer than the smallest link distance are all linked: their components first (dense near
-    # clusters give ~10⁵ such pairs), then the exact test only for the pairs between two components
-    near = tree.query_pairs(link_m + link_rel * float(z.min()), output_type="ndarray")
-    k, lab = _components(n, near[:, 0], near[:, 1])
-    if k == 1:
-        return k, lab
-    far = tree.query_pairs(link_m + link_rel * float(z.max()), output_type="ndarray")
-    i, j = far[:, 0], far[:, 1]
-    cross = lab[i] != lab[j]
-    i, j = i[cross], j[cross]
-    linked = np.sum((p[i] - p[j]) ** 2, axis=1) <= (link_m + link_rel * np.minimum(z[i], z[j])) ** 2
-    # the components of the components; numbering by smallest node is kept (a merged group's smallest
-    # node lies in its lowest-numbered part)
-    k, lab_of_part = _components(k, lab[i[linked]], lab[j[linked]])
-    return k, lab_of_part[lab]
+    reach = link_m + link_rel * float(p[:, 2].max())  # no pair links farther apart
+    lab = _link_sweep(p, np.argsort(p[:, 0], kind="stable"), float(link_m), float(link_rel), reach)
+    return int(lab.max()) + 1, lab
+
+
+@njit(cache=True, error_model="numpy")
+def _link_sweep(p, order, link_m, link_rel, reach):
+    """:func:`link_components`' labels; ``order`` sorts the points by x."""
+    n = len(p)
+    parent = np.arange(n)
+    for a in range(n):
+        i = order[a]
+        for b in range(a + 1, n):
+            j = order[b]
+            dx = p[j, 0] - p[i, 0]
+            if dx > reach:
+                break
+            lim = link_m + link_rel * min(p[i, 2], p[j, 2])
+            if lim < 0 or dx * dx + (p[j, 1] - p[i, 1]) ** 2 + (p[j, 2] - p[i, 2]) ** 2 > lim * lim:
+                continue
+            ri, rj = i, j
+            while parent[ri] != ri:
+                ri = parent[ri]
+            while parent[rj] != rj:
+                rj = parent[rj]
+            # the smaller index becomes the root: a root is always its group's first point
+            if ri < rj:
+                parent[rj] = ri
+            elif rj < ri:
+                parent[ri] = rj
+            parent[i], parent[j] = min(ri, rj), min(ri, rj)  # path shortening
+    lab = np.empty(n, np.int64)
+    k = 0
+    for i in range(n):  # a root precedes its members
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        if r == i:
+            lab[i] = k
+            k += 1
+        else:
+            lab[i] = lab[r]
+    return lab
 
 
 def group_obstacles(

@@ -12,8 +12,7 @@ There is one loop (:class:`_Runner.step`) and two ways to drive it:
 * :func:`trace` runs the same loop in memory and keeps every intermediate result of every frame (tracks,
   window, SBA, decision) for inspection and teaching (notebook 04).
 
-The configuration is a :class:`ttclab.config.PipelineConfig`; several sequences, sweeps and the demo are
-in :mod:`ttclab.experiments`.
+Configuration: :class:`ttclab.config.PipelineConfig`; sequences, sweeps, the demo: :mod:`ttclab.experiments`.
 """
 
 from __future__ import annotations
@@ -43,6 +42,7 @@ from ttclab.features.matching import filter_matches_motion
 from ttclab.geometry import lift_pixels
 from ttclab.movers import mover_tracks, reject_movers
 from ttclab.obstacles import dense_candidates
+from ttclab.provenance import source_digest
 from ttclab.reprojection import refine_poses
 from ttclab.runs import (
     assemble,
@@ -142,7 +142,7 @@ def _load_state(work: Path, conf: PipelineConfig, config_digest: str) -> _State 
     where = work / "state.json"
     if meta.get("config_digest") != config_digest:
         raise ValueError(
-            f"{where}: checkpoint of another configuration ({meta.get('config_digest')} vs {config_digest}); "
+            f"{where}: checkpoint of other settings/code ({meta.get('config_digest')} vs {config_digest}); "
             "rerun with --overwrite or use another --out folder"
         )
     try:
@@ -481,7 +481,7 @@ def main(
     n_total = len(seq) if frames is None else min(int(frames), len(seq))
     runner = _Runner(conf, seq)  # builds the front-end and the depth back-end: bad names / weights fail here
     fingerprint = sequence_fingerprint(seq)
-    digest = conf.digest()
+    digest = f"{conf.digest()}+{source_digest()}"  # the configuration and the code that runs it
     out.mkdir(parents=True, exist_ok=True)
     with lock_run_folder(out):
         return _run_locked(conf, runner, seq, seq_path, out, n_total, digest, fingerprint,

@@ -402,9 +402,10 @@ def discard_outputs(out: Path) -> None:
 
 
 def previous_run(out: Path, digest: str, n_total: int, fingerprint: dict, overwrite: bool) -> str:
-    """What ``out`` holds: ``"complete"`` (an intact finished run of this configuration and input), or
-    ``"resume"`` (nothing, or a resumable run); a run of another configuration / input is refused
-    (discarded with ``overwrite``)."""
+    """What ``out`` holds: ``"complete"`` (an intact finished run of this configuration, code and input), or
+    ``"resume"`` (nothing, or a resumable run); a run of another configuration / code / input is refused
+    (discarded with ``overwrite``). ``digest`` covers the configuration and the code
+    (``ttclab.provenance.source_digest``)."""
     if not (out / "run.json").is_file():
         return "resume"
     try:
@@ -417,7 +418,7 @@ def previous_run(out: Path, digest: str, n_total: int, fingerprint: dict, overwr
     if meta.get("config_digest") != digest or meta.get("frames_requested") != n_total:
         if not overwrite:
             raise ValueError(
-                f"{out} holds a run of another configuration or frame range (config "
+                f"{out} holds a run of another configuration, ttclab code or frame range (config+code "
                 f"{meta.get('config_digest')} vs {digest}, frames {meta.get('frames_requested')} vs "
                 f"{n_total}); use another --out folder or --overwrite"
             )
