@@ -50,8 +50,8 @@ decision:
   dense_max_rel_error: 0.3         # ... when the ego closing speed is known to 30 % (and 0.1 m/s)
   velocity_estimator: window       # least-squares line over the window ("filter": per-track Kalman, an ablation)
   obstacles:
-    alarm_probability: 0.6         # alarm when P(TTC < 1 s) of the most threatening obstacle exceeds this;
-                                   # the highest F1 on the tuning scenes (benchmarks/bench_alarm_probability.py)
+    alarm_probability: 0.5         # alarm when P(TTC < 1 s) of the most threatening obstacle exceeds this;
+                                   # the highest F1 on the tuning scenes at >= 0.5 (benchmarks/bench_alarm_probability.py)
     depth_rel_sigma: null          # the depth back-end's error model (ttclab.depth.relative_error): 0.1 for a
                                    # monocular network (simulated-monocular level 1), 0.02 for sensor depth
     min_tracks: 3                  # an obstacle is at least 3 tracks / depth points
