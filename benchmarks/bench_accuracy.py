@@ -11,7 +11,10 @@ against both label sets: ``static-world`` (ttclab.labels from depth + poses, wha
 ``true-motion`` (the generator's labels with the objects' own motion). Every seed is scored on its own;
 the tables report the mean over seeds with the spread (min–max, std). Obstacles are ground-truth positive
 runs; an obstacle is "moving" when the object that gives the truth minimum TTC over most of its frames is
-a moving one (the truth file's ``/objects/moving``).
+a moving one (the truth file's ``/objects/moving``). With the static-world labels, "recall RGB view" is the
+recall against the same labels restricted to the depth-gt points inside the RGB image
+(``LabelConfig.rgb_fov_only``): the depth-gt camera sits beside the RGB camera (M3ED: the event camera) and
+sees a trunk that has already left the RGB view.
 
 Targets (issue 9, printed with PASS/FAIL for every configuration; they are set for ``default``):
 simulated-monocular level 1: recall >= 0.70 at precision >= 0.70, action success >= 0.90, every obstacle
@@ -81,6 +84,11 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
         {"reprojection.rotation": False, "reprojection.anchor": "sba"},
         "`default` refining only the camera centres (the SBA's rotations and landmarks kept)",
     ),
+    "default-front-mean": (
+        "default",
+        {"decision.obstacles.wide_primitive": "front-mean"},
+        "`default` evading a face across the path away from its front's mean CPA (not its nearer side)",
+    ),
     "paper": ("paper", {}, "ttclab `paper` preset (ORB)"),
 }
 DEFAULT_CONFIGS = ["default", "paper"]
@@ -88,7 +96,7 @@ DEFAULT_DEPTHS = ["simulated-monocular", "sensor"]
 DEFAULT_TUM = ["default", "paper"]
 LABEL_SETS = {"static-world": "groundtruth", "true-motion": "truth-true"}
 # per-seed quantities of a synthetic row (means and spreads are taken over seeds)
-RATES = ["precision", "recall", "action_success"]
+RATES = ["precision", "recall", "action_success", "recall_rgb_view"]
 COUNTS = ["tp", "fp", "tn", "fn", "obstacles", "obstacles_detected", "moving_obstacles",
           "moving_obstacles_detected", "fn_no_estimate", "fn_wrong_estimate"]  # fmt: skip
 TUM_CLIPS = {"tum_fr1_xyz": "tum_fr1_xyz_first37", "tum_fr1_rpy": "tum_fr1_rpy_480_539"}
@@ -147,7 +155,29 @@ def score(runs: list[Path], scenes: dict[str, Path], label_source: str, work: Pa
     h["moving_obstacles_detected"] = int((mov & res.obstacles["detected"].astype(bool)).sum())
     h["frames"] = h["tp"] + h["fp"] + h["tn"] + h["fn"] + h["frames_without_gt"]
     h["missed"] = [f"{s}@{(a - t0) * 1e-6:.1f}s" for s, a, t0 in _missed(res)]
+    h["action_by_preset"] = action_by_preset(res.frames)
+    h["recall_rgb_view"] = math.nan
+    if label_source == "groundtruth":
+        # the depth-gt camera is not the RGB camera (M3ED: the event camera, beside it): how much of the
+        # recall is lost to ground-truth points that the RGB image does not show
+        ec_rgb = replace(ec, labels={**ec.labels, "rgb_fov_only": True})
+        h["recall_rgb_view"] = evaluate.main(ec_rgb, runs).headline()["recall"]
     return h
+
+
+def scene_preset(run_or_scene: str) -> str:
+    """The scene preset of a run or scene folder name (``wall-approach_s2_594229`` → ``wall-approach``)."""
+    return Path(run_or_scene).name.rsplit("_", 2)[0]
+
+
+def action_by_preset(frames: pd.DataFrame) -> dict[str, tuple[int, int]]:
+    """(TP frames, correct primitives among them) per scene preset (``evaluate.action_counts``)."""
+    out: dict[str, tuple[int, int]] = {}
+    for run, fr in frames.groupby("run"):
+        c = evaluate.action_counts(fr)
+        tp, ok = out.get(scene_preset(run), (0, 0))
+        out[scene_preset(run)] = (tp + c["tp"], ok + c["correct"])
+    return out
 
 
 def _missed(res: evaluate.EvalResult):
@@ -265,6 +295,10 @@ def _result_row(name, depth, labels, scene_set, presets, seeds, per_seed, second
         row[f"{k}_total"] = int(sum(h[k] for h in per_seed))
     for k in RATES + COUNTS:
         row[k] = [h[k] for h in per_seed]
+    for preset in presets:  # totals over seeds: where the wrong primitives are
+        counts = [h["action_by_preset"].get(preset, (0, 0)) for h in per_seed]
+        row[f"action_tp__{preset}"] = int(sum(c[0] for c in counts))
+        row[f"action_correct__{preset}"] = int(sum(c[1] for c in counts))
     row["run_seconds"] = [seconds]
     row["targets"] = "; ".join(f"{t}: {'PASS' if ok else 'FAIL'}" for t, ok in targets(depth, per_seed))
     return row
@@ -273,7 +307,7 @@ def _result_row(name, depth, labels, scene_set, presets, seeds, per_seed, second
 def _print_synthetic(report) -> None:
     print("\n== synthetic evaluation scenes: mean over seeds (min–max)")
     head = f"{'configuration':22s} {'depth':20s} {'labels':13s} {'precision':17s} {'recall':17s} " \
-           f"{'action':17s} {'obstacles':10s} {'moving':8s}"  # fmt: skip
+           f"{'action':17s} {'recall RGB view':17s} {'obstacles':10s} {'moving':8s}"  # fmt: skip
     print(head)
     for name, depth, labels, per_seed in report:
         tot = {k: sum(h[k] for h in per_seed) for k in COUNTS}

@@ -48,6 +48,7 @@ depth_samples: list = []  # e.g. ["nearest", "edge-aware"]; empty: no sweep
 egomotion_checks: list = []  # ego-motion rotation check, e.g. [False, True]; empty: no sweep
 translation_refinements: list = []  # SBA poses re-estimated from bearings, e.g. [False, True]; empty: no sweep
 pose_refinements: list = []  # what the bearings refine, e.g. ["centres", "poses", "anchored"]; empty: no sweep
+wide_primitives: list = []  # primitive of a face across the path, e.g. ["front-mean", "nearer-side"]; empty: no sweep
 movers: list = []  # drop a rigid mover that carries the SBA (accurate depth only), e.g. [False, True]; empty: no sweep
 frames: int = 0  # frames per scene; 0: all (the wall reaches TTC < 1 s only after ~4 s)
 jobs: int = 2  # parallel processes for scene synthesis and runs
@@ -93,6 +94,7 @@ if full:
     translation_refinements = translation_refinements or [False, True]
     pose_refinements = pose_refinements or ["centres", "poses", "anchored"]
     movers = movers or [False, True]
+    wide_primitives = wide_primitives or ["front-mean", "nearer-side"]
     frames = 0
     specs = experiments.scene_specs("eval", seeds=(1, 2))  # scene sets: ttclab.experiments
 else:
@@ -134,6 +136,7 @@ sweeps = [
     # ... centres only (the SBA's rotations), rotations too, and anchored on the current frame's points
     ("reprojection.rotation+reprojection.anchor", [POSE_REFINEMENTS[p] for p in pose_refinements]),
     ("movers.enabled", movers),  # moving obstacles that carry most tracks: the SBA without them
+    ("decision.obstacles.wide_primitive", wide_primitives),  # the side of a wall approached head-on
 ]
 tables = []
 for param, values in sweeps:

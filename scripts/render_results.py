@@ -209,6 +209,11 @@ def render_accuracy(load: Callable[[str], dict]) -> str:
     return text + "\n\n" + _spread_note(doc) + caption(doc)
 
 
+def _rgb_view_recall(r: dict) -> str:
+    """Recall against the labels of the depth-gt points inside the RGB image ("—" where not measured)."""
+    return spread(r, "recall_rgb_view") if math.isfinite(med(r, "recall_rgb_view")) else "—"
+
+
 def render_accuracy_full(load: Callable[[str], dict]) -> str:
     """docs/reproduce_m3ed.md: every configuration and label set, with the counts and the FN split."""
     doc = load("bench_accuracy")
@@ -232,6 +237,7 @@ def render_accuracy_full(load: Callable[[str], dict]) -> str:
                 _synthetic_data(r),
                 spread(r, "precision"),
                 spread(r, "recall"),
+                _rgb_view_recall(r),
                 spread(r, "action_success"),
                 _obstacles(r),
                 _counts(r),
@@ -243,12 +249,13 @@ def render_accuracy_full(load: Callable[[str], dict]) -> str:
         "data",
         "precision",
         "recall",
+        "recall, RGB view",
         "action success",
         "obstacles",
         "TP / FP / TN / FN",
         "FN: no estimate / wrong",
     ]
-    align = ["---", "---", ":-:", ":-:", ":-:", ":-:", ":-:", ":-:"]
+    align = ["---", "---", ":-:", ":-:", ":-:", ":-:", ":-:", ":-:", ":-:"]
     return table(head, body, align) + "\n\n" + _spread_note(doc) + caption(doc)
 
 
@@ -486,8 +493,33 @@ def render_alarm_probability(load: Callable[[str], dict]) -> str:
     return table(head, body, ["---"] + ["-:"] * (len(head) - 1)) + "\n\n" + note + caption(doc)
 
 
+def render_action_by_scene(load: Callable[[str], dict]) -> str:
+    """README: correct primitives per scene preset of the first configuration (totals over seeds)."""
+    doc = load("bench_accuracy")
+    syn = [r for r in rows(doc, data="synthetic") if r["params"]["labels"] == "true-motion"]
+    if not syn or not any(k.startswith("action_tp__") for k in syn[0]["params"]):
+        return "*(not measured: rerun `benchmarks/bench_accuracy.py`)*"
+    first = syn[0]["params"]["config"]
+    cols = [r for r in syn if r["params"]["config"] == first]
+    presets = [k.split("__", 1)[1] for k in cols[0]["params"] if k.startswith("action_tp__")]
+    body = []
+    for preset in presets:
+        cells = [f"`{preset}`"]
+        for r in cols:
+            tp, ok = r["params"].get(f"action_tp__{preset}"), r["params"].get(f"action_correct__{preset}")
+            cells.append(f"{ok} of {tp}" if tp else "—")
+        body.append(cells)
+    head = ["scene"] + [f"`{first}`, {r['params']['depth']} depth" for r in cols]
+    note = (
+        f"Correct primitives (m · m_gt > 0) among the true-positive frames, true-motion labels, totals over "
+        f"seeds {cols[0]['params']['seeds']}. "
+    )
+    return table(head, body, ["---"] + [":-:"] * len(cols)) + "\n\n" + note + caption(doc)
+
+
 RENDERERS: dict[str, Callable[[Callable[[str], dict]], str]] = {
     "accuracy": render_accuracy,
+    "action_by_scene": render_action_by_scene,
     "accuracy_full": render_accuracy_full,
     "tum_keypoint": render_tum_keypoint,
     "sba": render_sba,

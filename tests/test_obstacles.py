@@ -7,6 +7,7 @@ import pytest
 from scipy.special import ndtr
 
 from ttclab.decision import DecisionConfig, obstacle_rule, ttc_for_window
+from ttclab.geometry import closest_point_of_approach, motion_primitive
 from ttclab.obstacles import (
     ObstacleConfig,
     combine_cues,
@@ -15,6 +16,7 @@ from ttclab.obstacles import (
     group_obstacles,
     inverse_ttc_from_depth,
     link_components,
+    nearer_side_cpa,
     robust_mean,
     robust_means,
 )
@@ -187,3 +189,71 @@ def test_link_components_matches_every_pair_tested(seed):
     n_ref, lab_ref = _brute_force_groups(p, 0.3, 0.1)
     assert 1 < n == n_ref < len(p)
     assert lab.tolist() == lab_ref.tolist()
+
+
+def _yawed_wall(yaw_deg: float, d_m: float = 0.9, speed_mps: float = 1.0, n: int = 40, seed: int = 0):
+    """Points of a wall facing a camera that walks along its normal, yawed by ``yaw_deg`` (left > 0).
+
+    Returns (positions (n, 3) camera axes, common relative velocity (3,), the ground-truth primitive:
+    away from the CPA of the minimum-TTC point of a dense sampling of the visible face).
+    """
+    th = np.deg2rad(yaw_deg)
+
+    def cam(u, h):  # world (forward d, left u, up h) → camera (x right, y down, z forward)
+        return np.stack([np.sin(th) * d_m - np.cos(th) * u, -h, np.cos(th) * d_m + np.sin(th) * u], -1)
+
+    v = np.array([-speed_mps * np.sin(th), 0.0, -speed_mps * np.cos(th)])
+    u_dense = np.linspace(-2, 2, 4001)
+    dense = cam(u_dense, np.zeros_like(u_dense))
+    dense = dense[np.abs(dense[:, 0] / dense[:, 2]) < 0.55]  # inside the view
+    k = np.argmin(dense[:, 2] / -v[2])  # TTC = r_z / −v_z
+    m_gt = motion_primitive(closest_point_of_approach(dense[k], v)[0])
+    rng = np.random.default_rng(seed)
+    u = np.linspace(-0.45, 0.45, n) * d_m / 0.9  # symmetric about the path
+    return cam(u, rng.uniform(-0.3, 0.3, n)), v, m_gt
+
+
+@pytest.mark.parametrize("yaw_deg", [-1.5, -0.5, 0.5, 1.5])
+def test_nearer_side_of_a_wall_across_the_path(yaw_deg):
+    pos, v, m_gt = _yawed_wall(yaw_deg)
+    assert abs(m_gt[0]) > 0.9  # the ground truth sidesteps away from the nearer edge
+    vel = np.broadcast_to(v, pos.shape)
+    cpa = closest_point_of_approach(pos, vel)[0]
+    eta = -v[2] / pos[:, 2]
+    side = nearer_side_cpa(pos, eta, np.full(len(pos), 0.05), cpa, tie_cpa_m=0.05)
+    assert side is not None and motion_primitive(side) @ m_gt > 0
+    # the members' mean CPA is the CPA of their mean position: the middle of the face, on no side
+    assert np.linalg.norm(cpa.mean(axis=0)[[0, 2]]) < 0.1
+    # not across the path (every CPA right of the camera): no side rule
+    shifted = pos + [1.0, 0.0, 0.0]
+    assert nearer_side_cpa(shifted, eta, np.full(len(pos), 0.05), shifted + [0, 0, 0], 0.05) is None
+    assert nearer_side_cpa(pos[:2], eta[:2], np.full(2, 0.05), cpa[:2], 0.05) is None
+
+
+@pytest.mark.parametrize("yaw_deg", [-1.0, 1.0])
+def test_obstacle_rule_primitive_of_a_head_on_wall(yaw_deg):
+    t = np.array([-0.16, -0.12, -0.08, -0.04, 0.0])
+    pos, v, m_gt = _yawed_wall(yaw_deg, n=60)
+    win = _window(pos[:, None] + t[None, :, None] * v, t)  # exact depth, no rotation within the window
+    side = ObstacleConfig(min_tracks=3, wide_primitive="nearer-side")
+    conf = DecisionConfig(use_sba=False, alarm_rule="obstacle", obstacles=side)
+    dec = obstacle_rule(ttc_for_window(win, conf), win, conf)
+    assert dec.alarm and dec.min_ttc_s == pytest.approx(0.9, rel=0.05)
+    assert dec.primitive @ m_gt > 0 and abs(dec.primitive[0]) > 0.9  # a sidestep away from the nearer edge
+    with pytest.raises(ValueError, match="wide_primitive"):
+        ObstacleConfig(wide_primitive="middle")
+
+
+def test_nearer_side_of_a_trunk_ahead_is_its_front():
+    # a trunk of radius 0.2 m, 1 m ahead, 0.08 m right of the path; static world, walking at 1 m/s: the
+    # minimum-TTC point is the front of the trunk (x = 0.08), not an edge of its visible face
+    a = np.linspace(-1.2, 1.2, 41)  # angles of the visible half (front: a = 0)
+    pos = np.column_stack([0.08 + 0.2 * np.sin(a), np.linspace(-0.3, 0.3, 41), 1.2 - 0.2 * np.cos(a)])
+    v = np.array([0.0, 0.0, -1.0])
+    cpa = closest_point_of_approach(pos, np.broadcast_to(v, pos.shape))[0]
+    k = np.argmin(pos[:, 2] / -v[2])
+    m_gt = motion_primitive(cpa[k])
+    assert m_gt[0] < -0.9  # away from the front, which is right of the path
+    side = nearer_side_cpa(pos, -v[2] / pos[:, 2], np.full(len(pos), 0.05), cpa, 0.05)
+    assert side is not None and motion_primitive(side) @ m_gt > 0
+    assert abs(side[0] - 0.08) < 0.05

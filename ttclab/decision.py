@@ -47,6 +47,7 @@ from ttclab.obstacles import (
     fuse_inverse_ttc,
     group_obstacles,
     inverse_ttc_from_depth,
+    nearer_side_cpa,
 )
 from ttclab.sba import SBAConfig, SBAResult, solve_window
 from ttclab.track_filter import TrackFilterConfig
@@ -631,6 +632,14 @@ def obstacle_rule(
         return replace(dec, status=status, ttc_s=ttc, min_ttc_s=float("inf"), chosen_track_id=-1,
                        primitive=np.full(2, np.nan), alarm=False, p_alarm=0.0, obstacles=obs)  # fmt: skip
     b = obs.best
+    cpa_b = obs.cpa[b]
+    if oconf.wide_primitive == "nearer-side":
+        # the depth cue only: the expansion's per-group noise varies across a face far more than a
+        # degree of tilt does (its slope over the bearing swings sign from frame to frame)
+        mem = obs.label == b
+        side = nearer_side_cpa(pos[mem], eta_all[mem], sig_all[mem], cpa[mem], geo.tie_cpa_m,
+                               oconf.side_quantile)
+        cpa_b = cpa_b if side is None else side
     chosen = int(obs.front_track[b])
     if chosen < M:  # the obstacle's front is a track (else a dense depth-map point: no track id)
         status[chosen] = Status.MIN_TTC
@@ -641,7 +650,7 @@ def obstacle_rule(
         ttc_s=ttc,
         min_ttc_s=float(obs.ttc_s[b]),
         chosen_track_id=int(dec.track_ids[chosen]) if chosen < M else -1,
-        primitive=motion_primitive(obs.cpa[b], geo.tie_cpa_m),
+        primitive=motion_primitive(cpa_b, geo.tie_cpa_m),
         alarm=bool(p > oconf.alarm_probability),
         p_alarm=p,
         obstacles=obs,

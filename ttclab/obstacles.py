@@ -20,7 +20,8 @@ P(TTC < T) = P(η > 1/T) = 1 − Φ((1/T − η̂) / σ̂). The most threatening
 (η̂ − 1/T) / σ̂, ties to the larger η̂ (in floating point P saturates at 0 and at 1, and an arbitrary pick
 among several "certain" obstacles would set the frame TTC and the primitive). The frame alarm is raised
 when its probability exceeds ``alarm_probability``; the motion primitive points away from that
-obstacle's (weighted) closest point of approach.
+obstacle's (weighted) closest point of approach, or, for an obstacle across the path, from the CPA of its
+part nearest in time (:func:`nearer_side_cpa`).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ __all__ = [
     "group_obstacles",
     "inverse_ttc_from_depth",
     "link_components",
+    "nearer_side_cpa",
     "robust_mean",
     "robust_means",
 ]
@@ -72,6 +74,16 @@ class ObstacleConfig:
             ego-motion and the depth scale of a frame are shared, so averaging tracks does not remove it):
             σ² = ρ σ̄² + (1 − ρ) / Σw.
         expansion_common: the same for the expansion cue (neighbourhoods overlap a little).
+        wide_primitive: where the primitive of an obstacle that lies across the path (its members' CPAs
+            on both sides of the camera, beyond the tie distance) points away from: ``"nearer-side"`` (the
+            part nearest in time, from a fit of the members' η across the image, like the ground truth's
+            minimum-TTC point; :func:`nearer_side_cpa`) or ``"front-mean"`` (the front's weighted mean
+            CPA, as for every other obstacle). On ttclab's own scenes (eval-quick seeds 0, 1, true-motion
+            labels) the side rule gets 206 of 221 TP frames right with exact depth (front mean: 197) and
+            181 of 196 with monocular depth (177); a head-on face's two edges differ by 0.1–2 % in depth
+            there, about the monocular noise's tilt.
+        side_quantile: ``"nearer-side"`` takes the weighted mean CPA of this share of the members, those
+            nearest in bearing to the fit's maximum.
     """
 
     link_m: float = 0.3
@@ -85,6 +97,8 @@ class ObstacleConfig:
     min_tracks: int = 2
     depth_common: float = 0.5
     expansion_common: float = 0.2
+    wide_primitive: str = "front-mean"
+    side_quantile: float = 0.2
 
     def __post_init__(self) -> None:
         if self.link_m <= 0 or self.link_rel < 0:
@@ -101,6 +115,11 @@ class ObstacleConfig:
             raise ValueError(
                 f"ObstacleConfig.depth_rel_sigma must be >= 0 or None, got {self.depth_rel_sigma}"
             )
+        if self.wide_primitive not in ("nearer-side", "front-mean"):
+            raise ValueError(f"ObstacleConfig.wide_primitive must be 'nearer-side' or 'front-mean', "
+                             f"got {self.wide_primitive!r}")
+        if not 0 < self.side_quantile <= 0.5:
+            raise ValueError(f"ObstacleConfig.side_quantile must be in (0, 0.5], got {self.side_quantile}")
         if self.min_front < 1 or self.min_sigma <= 0 or self.robust_k <= 0 or self.min_tracks < 1:
             raise ValueError("ObstacleConfig: min_front >= 1, min_sigma > 0, robust_k > 0, min_tracks >= 1")
 
@@ -369,6 +388,63 @@ def combine_cues(eta_d: float, sig_d: float, eta_e: float, sig_e: float) -> tupl
     if gap > 2.0 * np.hypot(sig_d, sig_e):
         sig = max(sig, 0.5 * gap)
     return float(eta), float(sig)
+
+
+def nearer_side_cpa(
+    position: np.ndarray, eta: np.ndarray, sigma: np.ndarray, cpa: np.ndarray, tie_cpa_m: float,
+    side_quantile: float = 0.2,
+) -> np.ndarray | None:
+    """The CPA of the part of an obstacle across the path that is nearest in time, or None when the obstacle
+    does not lie across the path.
+
+    The ground truth's primitive points away from the CPA of the minimum-TTC point. On a wide face
+    approached head-on (a wall, a block filling the view) that point is at the image edge on the side the
+    face is nearer (a tilt of a degree decides); on a trunk or a pedestrian ahead it is the front, near
+    the middle. The members' mean CPA sits in the middle of a face, its side set by noise. Here the
+    members' η is fitted as a quadratic in the bearing b = x/z (weighted least squares: η = −v_z / Z is
+    linear in b on a plane, and peaks inside on a convex front); the fit's maximum over the members'
+    bearings is the part nearest in time, and the CPA returned is the weighted mean of the
+    ``side_quantile`` share of the members nearest to it in bearing. The decision passes the depth-based
+    η (tracks and dense depth points): the expansion cue's per-group noise across a face is larger than a
+    degree of tilt.
+
+    Args:
+        position: (n, 3) current positions of the obstacle's members (camera axes).
+        eta: (n,) their inverse TTC (1/s); sigma: (n,) its standard errors.
+        cpa: (n, 3) their closest points of approach.
+        tie_cpa_m: the primitive's tie distance: the obstacle lies across the path when members' CPAs are
+            beyond it on both sides (x < −tie and x > +tie).
+        side_quantile: share of the members that form the CPA.
+
+    Returns:
+        (3,) CPA, or None (not across the path, fewer than 4 usable members, or a degenerate fit).
+    """
+    ok = np.isfinite(eta) & np.isfinite(sigma) & (sigma > 0) & np.isfinite(cpa).all(axis=1)
+    ok &= np.isfinite(position).all(axis=1) & (position[:, 2] > 0)
+    if ok.sum() < 4:
+        return None
+    p, e, c = position[ok], eta[ok], cpa[ok]
+    if not ((c[:, 0] < -tie_cpa_m).any() and (c[:, 0] > tie_cpa_m).any()):
+        return None
+    sw = 1.0 / sigma[ok]
+    b = p[:, 0] / p[:, 2]
+    lo, hi = float(b.min()), float(b.max())
+    if not hi > lo:
+        return None
+    u = (b - 0.5 * (lo + hi)) / (0.5 * (hi - lo))  # in [−1, 1]: a well-conditioned fit
+    A = np.stack([np.ones_like(u), u, u * u], axis=1) * sw[:, None]
+    coef, _, rank, _ = np.linalg.lstsq(A, e * sw, rcond=None)
+    if rank < 3:
+        return None
+    c0, c1, c2 = coef
+    cands = [-1.0, 1.0]
+    if c2 < 0 and abs(c1) < -2.0 * c2:  # the vertex lies inside
+        cands.append(-c1 / (2.0 * c2))
+    u_best = max(cands, key=lambda x: c0 + c1 * x + c2 * x * x)
+    k = max(3, int(np.ceil(side_quantile * len(u))))
+    near = np.argsort(np.abs(u - u_best), kind="stable")[:k]
+    w = np.square(sw[near])
+    return np.sum(w[:, None] * c[near], axis=0) / np.sum(w)
 
 
 def link_components(points: np.ndarray, link_m: float, link_rel: float) -> tuple[int, np.ndarray]:
