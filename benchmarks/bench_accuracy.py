@@ -84,10 +84,10 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
         {"reprojection.rotation": False, "reprojection.anchor": "sba"},
         "`default` refining only the camera centres (the SBA's rotations and landmarks kept)",
     ),
-    "default-front-mean": (
+    "default-nearer-side": (
         "default",
-        {"decision.obstacles.wide_primitive": "front-mean"},
-        "`default` evading a face across the path away from its front's mean CPA (not its nearer side)",
+        {"decision.obstacles.wide_primitive": "nearer-side"},
+        "`default` evading a face across the path away from its part nearest in time (fit of η over bearing)",
     ),
     "paper": ("paper", {}, "ttclab `paper` preset (ORB)"),
 }

@@ -95,7 +95,7 @@ def test_preset_values_pinned():
     assert d.sba.scale_prior_lambda == d.decision.sba.scale_prior_lambda == 1.0
     assert d.decision.alarm_rule == "obstacle" and d.decision.use_expansion and d.decision.dense_depth
     assert (d.decision.obstacles.alarm_probability, d.decision.obstacles.min_tracks) == (0.5, 3)
-    assert d.decision.obstacles.wide_primitive == "nearer-side"
+    assert d.decision.obstacles.wide_primitive == "front-mean"
     assert (d.depth_sample, d.egomotion_check, d.hybrid_lifting) == ("edge-aware", True, True)
     assert d.features.match_lags == (1, 2) and d.tracking.max_lag == 2 and d.match_filter and d.ground.enabled
     assert d.features.lk_continuation and not p.features.lk_continuation

@@ -20,8 +20,8 @@ P(TTC < T) = P(η > 1/T) = 1 − Φ((1/T − η̂) / σ̂). The most threatening
 (η̂ − 1/T) / σ̂, ties to the larger η̂ (in floating point P saturates at 0 and at 1, and an arbitrary pick
 among several "certain" obstacles would set the frame TTC and the primitive). The frame alarm is raised
 when its probability exceeds ``alarm_probability``; the motion primitive points away from that
-obstacle's (weighted) closest point of approach, or, for an obstacle across the path, from the CPA of its
-part nearest in time (:func:`nearer_side_cpa`).
+obstacle's (weighted) closest point of approach (an ablation: for an obstacle across the path, the CPA of
+its part nearest in time, :func:`nearer_side_cpa`).
 """
 
 from __future__ import annotations
@@ -75,13 +75,13 @@ class ObstacleConfig:
             σ² = ρ σ̄² + (1 − ρ) / Σw.
         expansion_common: the same for the expansion cue (neighbourhoods overlap a little).
         wide_primitive: where the primitive of an obstacle that lies across the path (its members' CPAs
-            on both sides of the camera, beyond the tie distance) points away from: ``"nearer-side"`` (the
-            part nearest in time, from a fit of the members' η across the image, like the ground truth's
-            minimum-TTC point; :func:`nearer_side_cpa`) or ``"front-mean"`` (the front's weighted mean
-            CPA, as for every other obstacle). On ttclab's own scenes (eval-quick seeds 0, 1, true-motion
-            labels) the side rule gets 206 of 221 TP frames right with exact depth (front mean: 197) and
-            181 of 196 with monocular depth (177); a head-on face's two edges differ by 0.1–2 % in depth
-            there, about the monocular noise's tilt.
+            on both sides of the camera, beyond the tie distance) points away from: ``"front-mean"`` (the
+            front's weighted mean CPA, as for every other obstacle) or ``"nearer-side"`` (the part nearest
+            in time, from a fit of the members' depth-based η across the image; :func:`nearer_side_cpa`).
+            An ablation that did not carry over: on ttclab's eval-quick seeds 0, 1 (true-motion labels) the
+            side rule got 206 of 221 TP frames right with exact depth (front mean: 197) and 181 of 196 with
+            monocular depth (177), on the held-out seeds 2, 3 it got fewer with exact depth (the front, the
+            nearest members, already is the nearer side of a face there) and as many with monocular depth.
         side_quantile: ``"nearer-side"`` takes the weighted mean CPA of this share of the members, those
             nearest in bearing to the fit's maximum.
     """

@@ -55,7 +55,8 @@ decision:
     depth_rel_sigma: null          # the depth back-end's error model (ttclab.depth.relative_error): 0.1 for a
                                    # monocular network (simulated-monocular level 1), 0.02 for sensor depth
     min_tracks: 3                  # an obstacle is at least 3 tracks / depth points
-    wide_primitive: nearer-side    # a face across the path: evade away from its part nearest in time
+    wide_primitive: front-mean     # a face across the path too: away from its front's mean CPA ("nearer-side":
+                                   # an ablation whose gain on the tuning seeds did not hold on held-out ones)
   min_support: 1                   # (kth rule only: frame TTC = k-th smallest track TTC)
   velocity_confidence_k: 0.0       # (kth rule only: closing speed's k-sigma lower bound)
   sba: *sba                        # the decision's own copy of the solver settings (used when it runs the BA itself)
