@@ -224,9 +224,9 @@ def test_nearer_side_of_a_wall_across_the_path(yaw_deg):
     assert side is not None and motion_primitive(side) @ m_gt > 0
     # the members' mean CPA is the CPA of their mean position: the middle of the face, on no side
     assert np.linalg.norm(cpa.mean(axis=0)[[0, 2]]) < 0.1
-    # not across the path (every CPA right of the camera): no side rule
+    # not across the path (every CPA right of the camera; the positions stand in for them): no side rule
     shifted = pos + [1.0, 0.0, 0.0]
-    assert nearer_side_cpa(shifted, eta, np.full(len(pos), 0.05), shifted + [0, 0, 0], 0.05) is None
+    assert nearer_side_cpa(shifted, eta, np.full(len(pos), 0.05), shifted, 0.05) is None
     assert nearer_side_cpa(pos[:2], eta[:2], np.full(2, 0.05), cpa[:2], 0.05) is None
 
 
