@@ -5,9 +5,10 @@ front, 1 % depth noise, 5 % of the tracks replaced every frame) feeds ``TrackMan
 identity matches; every frame then runs ``window()``, ``solve_window``, the preset's pose refinement
 (``ttclab.reprojection``), its optical expansion and ``decide_frame`` exactly as the pipeline does, each
 timed as its own stage. Prints the median (and 90th percentile) ms per stage and in total, single thread,
-for each preset: the presets run in the same process on the same stream, so their ratio does not depend
-on the machine's speed of the day. Target (issue 9): ≤ 3 ms per frame median at 500 tracks, window 5,
-one core, on the machine where the paper-like back-end took 2.3 ms (≤ 1.3× `paper`). The kernels of the
+for each preset: the presets run in the same process on the same stream, interleaved frame by frame, so
+their ratio does not depend on the machine's speed of the day (nor on its drift during the run). Target
+(issue 9): ≤ 3 ms per frame median at 500 tracks, window 5, one core, on the machine where the
+paper-like back-end took 2.3 ms (≤ 1.3× `paper`). The kernels of the
 pose refinement and the expansion are compiled by numba on first use (cached); the first frames, which
 include that, are not measured.
 
@@ -63,38 +64,44 @@ def stream(n_tracks: int, n_frames: int, seed: int = 0, churn: float = 0.05, noi
         yield n * 40000, uv, depth, matches, K
 
 
-def measure(preset: str, args) -> dict:
-    """Time every stage of one preset over the stream; print its table and return its result row."""
-    import dataclasses
+class PresetBackend:
+    """One preset's back-end state over the stream: ``step`` times its stages on one frame."""
 
-    from ttclab.config import PipelineConfig
-    from ttclab.decision import decide_frame
-    from ttclab.depth import relative_error
-    from ttclab.expansion import optical_expansion
-    from ttclab.movers import reject_movers
-    from ttclab.reprojection import refine_poses
-    from ttclab.sba import solve_window
-    from ttclab.tracking import TrackManager
+    def __init__(self, preset: str, window: int):
+        import dataclasses
 
-    be = PipelineConfig.preset(preset).with_depth_error_model()
-    depth_rel_error = relative_error(be.depth, be.depth_conf)  # as the pipeline: rotations fused
-    tconf = dataclasses.replace(be.tracking, window=args.window, min_observations=None)
-    tm = TrackManager(tconf)
-    rows = []
-    for n, (ts, uv, depth, matches, K) in enumerate(stream(args.tracks, args.frames)):
+        from ttclab.config import PipelineConfig
+        from ttclab.depth import relative_error
+        from ttclab.tracking import TrackManager
+
+        self.preset = preset
+        self.be = PipelineConfig.preset(preset).with_depth_error_model()
+        self.depth_rel_error = relative_error(self.be.depth, self.be.depth_conf)  # as the pipeline: fused
+        self.tm = TrackManager(dataclasses.replace(self.be.tracking, window=window, min_observations=None))
+        self.rows: list[tuple] = []
+
+    def step(self, ts, uv, depth, matches, K, record: bool) -> None:
+        """Run every stage on one frame as the pipeline does; keep its stage times when ``record``."""
+        from ttclab.decision import decide_frame
+        from ttclab.expansion import optical_expansion
+        from ttclab.movers import reject_movers
+        from ttclab.reprojection import refine_poses
+        from ttclab.sba import solve_window
+
+        be, dre = self.be, self.depth_rel_error
         c0 = time.process_time()
         t0 = time.perf_counter()
-        tm.update(ts, uv, depth, matches, K)
+        self.tm.update(ts, uv, depth, matches, K)
         t1 = time.perf_counter()
-        win = tm.window()
+        win = self.tm.window()
         t2 = time.perf_counter()
         res = solve_window(win.points_cam, win.mask, be.sba) if win.n_tracks else None
-        if res is not None and be.movers.applies(depth_rel_error):  # as the pipeline (accurate depth only)
+        if res is not None and be.movers.applies(dre):  # as the pipeline (accurate depth only)
             res = reject_movers(win.points_cam, win.mask, res, be.sba, be.movers)
         t3 = time.perf_counter()
         if be.translation_refinement and res is not None and res.ok:
             res = refine_poses(res, win.uv, win.mask, K, None, be.reprojection, points_cam=win.points_cam,
-                               depth_rel_error=depth_rel_error)
+                               depth_rel_error=dre)
         t4 = time.perf_counter()
         exp = None
         if be.decision.use_expansion and be.decision.alarm_rule == "obstacle" and win.n_tracks:
@@ -104,29 +111,42 @@ def measure(preset: str, args) -> dict:
             )
         t5 = time.perf_counter()
         no_ground = np.zeros(0, np.int64)
-        dec = decide_frame(win, be.decision, res, no_ground, hybrid=be.hybrid_lifting, expansion=exp)
+        decide_frame(win, be.decision, res, no_ground, hybrid=be.hybrid_lifting, expansion=exp)
         t6 = time.perf_counter()
         cpu = time.process_time() - c0
-        if n >= args.window + 2:  # steady state
+        if record:
             ok = res is not None and res.certified
             stage_s = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5, t6 - t0, cpu)
-            rows.append((*stage_s, win.n_tracks, ok))
-        _ = dec
-    a = np.array([r[:8] for r in rows]) * 1e3
-    print(f"\npreset {preset}: tracks per frame {args.tracks}, window {args.window}, "
-          f"frames measured {len(rows)}, median tracks in BA {int(np.median([r[8] for r in rows]))}, "
-          f"certified {sum(r[9] for r in rows)}/{len(rows)}\n")  # fmt: skip
-    print(f"{'stage':<18} {'median ms':>10} {'p90 ms':>8}")
-    stages = ["track update", "window", "sba", "pose refinement", "optical expansion", "ttc decision",
-              "total", "total (CPU time)"]  # fmt: skip
-    for i, name in enumerate(stages):
-        print(f"{name:<18} {np.median(a[:, i]):>10.3f} {np.percentile(a[:, i], 90):>8.3f}")
-    keys = ["track_update_ms", "window_ms", "sba_ms", "refine_ms", "expansion_ms", "decision_ms", "total_ms",
-            "total_cpu_ms"]  # fmt: skip
-    return {"tracks": args.tracks, "window": args.window, "preset": preset, "threads": 1,
-            **{k: a[:, i].tolist() for i, k in enumerate(keys)},
-            "tracks_in_ba": [float(r[8]) for r in rows],
-            "certified": [float(r[9]) for r in rows]}  # fmt: skip
+            self.rows.append((*stage_s, win.n_tracks, ok))
+
+    def report(self, args) -> dict:
+        """Print this preset's table; return its result row."""
+        rows = self.rows
+        a = np.array([r[:8] for r in rows]) * 1e3
+        print(f"\npreset {self.preset}: tracks per frame {args.tracks}, window {args.window}, "
+              f"frames measured {len(rows)}, median tracks in BA {int(np.median([r[8] for r in rows]))}, "
+              f"certified {sum(r[9] for r in rows)}/{len(rows)}\n")  # fmt: skip
+        print(f"{'stage':<18} {'median ms':>10} {'p90 ms':>8}")
+        stages = ["track update", "window", "sba", "pose refinement", "optical expansion", "ttc decision",
+                  "total", "total (CPU time)"]  # fmt: skip
+        for i, name in enumerate(stages):
+            print(f"{name:<18} {np.median(a[:, i]):>10.3f} {np.percentile(a[:, i], 90):>8.3f}")
+        keys = ["track_update_ms", "window_ms", "sba_ms", "refine_ms", "expansion_ms", "decision_ms",
+                "total_ms", "total_cpu_ms"]  # fmt: skip
+        return {"tracks": args.tracks, "window": args.window, "preset": self.preset, "threads": 1,
+                **{k: a[:, i].tolist() for i, k in enumerate(keys)},
+                "tracks_in_ba": [float(r[8]) for r in rows],
+                "certified": [float(r[9]) for r in rows]}  # fmt: skip
+
+
+def measure(presets: list[str], args) -> list[dict]:
+    """Time every stage of each preset over the same stream, the presets interleaved frame by frame (a
+    change of the machine's speed during the run hits them alike); print their tables, return their rows."""
+    backends = [PresetBackend(p, args.window) for p in presets]
+    for n, frame in enumerate(stream(args.tracks, args.frames)):
+        for b in backends if n % 2 == 0 else backends[::-1]:  # neither always runs first
+            b.step(*frame, record=n >= args.window + 2)  # steady state
+    return [b.report(args) for b in backends]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -140,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"machine: {platform.platform()} | os.cpu_count={os.cpu_count()} | "
           f"python {platform.python_version()} | single thread")  # fmt: skip
     print("note: timings on a shared machine vary; compare presets of the same run.")
-    rows = [measure(p, args) for p in args.presets]
+    rows = measure(args.presets, args)
     if len(rows) > 1:
         tot = {r["preset"]: float(np.median(r["total_ms"])) for r in rows}
         base = rows[-1]["preset"]

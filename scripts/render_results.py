@@ -517,8 +517,31 @@ def render_action_by_scene(load: Callable[[str], dict]) -> str:
     return table(head, body, ["---"] + [":-:"] * len(cols)) + "\n\n" + note + caption(doc)
 
 
+def render_backend_stages(load: Callable[[str], dict]) -> str:
+    """README: the back-end's stages per preset, in ms and as shares of `paper`'s total of the same run."""
+    doc = load("bench_backend")
+    by = {r["params"].get("preset", "default"): r for r in doc["rows"]}
+    if "paper" not in by or len(by) < 2:
+        return "*(not measured: rerun `benchmarks/bench_backend.py` with the `paper` preset)*"
+    stages = [("track_update_ms", "track update"), ("window_ms", "window"), ("sba_ms", "SBA (+ movers)"),
+              ("refine_ms", "pose refinement"), ("expansion_ms", "optical expansion"),
+              ("decision_ms", "decision"), ("total_ms", "total")]  # fmt: skip
+    presets = [p for p in by if p != "paper"] + ["paper"]
+    base = med(by["paper"], "total_ms")
+    body = [[name] + [f"{med(by[p], key):.2f} ({med(by[p], key) / base:.2f})" for p in presets]
+            for key, name in stages if all(key in by[p]["stats"] for p in presets)]  # fmt: skip
+    head = ["stage"] + [f"`{p}` ms (share of `paper`'s total)" for p in presets]
+    note = (
+        f"Median ms per frame over {by['paper']['stats']['total_ms']['n']} frames, "
+        f"{by['paper']['params']['tracks']} tracks, window {by['paper']['params']['window']}, one thread; "
+        "the presets run interleaved frame by frame on the same stream. "
+    )
+    return table(head, body, ["---"] + [":-:"] * len(presets)) + "\n\n" + note + caption(doc)
+
+
 RENDERERS: dict[str, Callable[[Callable[[str], dict]], str]] = {
     "accuracy": render_accuracy,
+    "backend_stages": render_backend_stages,
     "action_by_scene": render_action_by_scene,
     "accuracy_full": render_accuracy_full,
     "tum_keypoint": render_tum_keypoint,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from ttclab.expansion import ExpansionConfig, derotate_observations, optical_expansion
+from ttclab.expansion import ExpansionConfig, _neighbours_within, derotate_observations, optical_expansion
 
 K = np.array([[300.0, 0, 160], [0, 300.0, 100], [0, 0, 1]])
 T_S = np.array([-0.16, -0.12, -0.08, -0.04, 0.0])
@@ -76,3 +76,24 @@ def test_derotate_observations_convention():
     x = derotate_observations(uv, R, K)
     np.testing.assert_allclose(x[0, 0], x[0, 1], atol=1e-12)
     np.testing.assert_allclose(x[0, 1], [0.15, 0.05], atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_neighbour_search_is_the_brute_force_one(seed):
+    """The sweep's groups against all pairwise distances: the k nearest within the radius, nearest first,
+    the point itself leading (rounded coordinates make duplicates and equal distances)."""
+    rng = np.random.default_rng(seed)
+    m, k, radius = int(rng.integers(1, 300)), int(rng.integers(2, 12)), float(rng.uniform(0.02, 1.0))
+    k = min(k, m)
+    p = rng.uniform(-1, 1, (m, 2))
+    if seed % 2:
+        p = np.round(p, 1)
+    nb, member = _neighbours_within(p, k, radius)
+    d2 = ((p[:, None] - p[None]) ** 2).sum(-1)
+    for i in range(m):
+        near = np.flatnonzero(d2[i] <= radius**2)
+        want = np.sort(d2[i, near])[:k]  # distances of the k nearest (ties make the indices ambiguous)
+        got = nb[i, member[i]]
+        assert got[0] == i and len(got) == min(k, len(near)) and len(set(got)) == len(got)
+        np.testing.assert_array_equal(d2[i, got][1:], want[1:])
+        assert np.all(d2[i, got] <= radius**2)

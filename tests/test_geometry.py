@@ -73,6 +73,17 @@ def test_pin_primitive_points_away_in_xz_plane():
     np.testing.assert_allclose(m, [-0.6, -0.8])
 
 
+
+def test_primitive_of_one_cpa_is_the_batch_one():
+    """The single-CPA fast path gives the batch result bit for bit: ties, NaN, infinite, ordinary."""
+    rng = np.random.default_rng(3)
+    cpa = rng.normal(0, 1, (400, 3))
+    cpa[::7] *= 0.01  # ties
+    cpa[::11, 0] = np.nan
+    cpa[5], cpa[6], cpa[8] = [0.0, 0.0, 0.0], [0.05, 1.0, 0.0], [np.inf, 0.0, 1.0]
+    one = np.array([motion_primitive(c, 0.05) for c in cpa])
+    np.testing.assert_array_equal(one, motion_primitive(cpa, 0.05))
+
 def test_pin_least_squares_velocity_uses_timestamps():
     t = np.array([0.0, 0.04, 0.12, 0.16])  # a dropped frame: irregular spacing
     r = np.zeros((1, 4, 3))

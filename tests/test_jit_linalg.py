@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from ttclab.jit_linalg import cholesky_solve, eig_extremes, rodrigues, well_conditioned
+from ttclab.jit_linalg import cholesky_solve, eig_extremes, rodrigues, rotation_log, well_conditioned
 
 
 @pytest.mark.parametrize("n", [3, 6])
@@ -35,3 +35,21 @@ def test_well_conditioned_is_the_eigenvalue_ratio():
 @pytest.mark.parametrize("v", [(0.0, 0.0, 0.0), (1e-10, -2e-10, 0.0), (0.3, -0.2, 0.1), (0.0, 3.0, 0.0)])
 def test_rodrigues_matches_scipy(v):
     np.testing.assert_allclose(rodrigues(*v), Rotation.from_rotvec(v).as_matrix(), atol=1e-15)
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.5, 2.0, np.pi - 2e-3, np.pi - 5e-4, np.pi - 1e-6,
+                                   np.pi])
+def test_rotation_log_matches_scipy(angle):
+    """Small angles, generic ones and the branch near π, where the skew part vanishes (there the rotation
+    vector is defined up to sign at exactly π)."""
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        R = Rotation.from_rotvec(angle * axis).as_matrix()
+        got, want = rotation_log(R), Rotation.from_matrix(R).as_rotvec()
+        err = np.abs(got - want).max()
+        if angle == np.pi:  # ±v are the same rotation
+            err = min(err, np.abs(got + want).max())
+        assert err <= 1e-8, (angle, got, want)
+        np.testing.assert_allclose(rodrigues(*got), R, atol=1e-8)

@@ -94,6 +94,23 @@ def test_most_threatening_obstacle_when_the_probabilities_saturate():
         assert obs.ttc_s[obs.best] == pytest.approx(1.0 / max(eta_a, eta_b))
 
 
+def test_front_cpa_and_front_track_by_hand():
+    """One obstacle of 10 tracks, front = the nearest max(⌈0.3 · 10⌉, 2) = 3: its CPA is their
+    1/σ²-weighted mean, its front track the one of them with the largest η (a tie: the first)."""
+    conf = ObstacleConfig(min_tracks=1, link_m=0.5, link_rel=0.0, depth_common=0.0, front_quantile=0.3,
+                          min_front=2)  # fmt: skip
+    z = np.array([2.0, 1.0, 3.0, 1.2, 4.0, 1.1, 5.0, 6.0, 7.0, 8.0]) * 0.1 + 1.0  # nearest: 1, 5, 3
+    pos = np.column_stack([np.zeros(10), np.zeros(10), z])
+    eta = np.array([9.0, 1.0, 9.0, 2.0, 9.0, 2.0, 9.0, 9.0, 9.0, 9.0])
+    sig = np.array([1.0, 1.0, 1.0, 2.0, 1.0, 0.5, 1.0, 1.0, 1.0, 1.0])
+    cpa = np.column_stack([np.arange(10.0), np.zeros(10), np.zeros(10)])
+    obs = group_obstacles(pos, eta, sig, cpa, np.ones(10, bool), 1.0, conf)
+    assert obs.n_obstacles == 1 and obs.n_tracks[0] == 10
+    w = 1.0 / sig[[1, 5, 3]] ** 2
+    assert obs.cpa[0, 0] == pytest.approx(np.sum(w * [1.0, 5.0, 3.0]) / np.sum(w))
+    assert obs.front_track[0] == 3  # η 2.0 at tracks 3 and 5: the first of them in track order
+
+
 def test_inverse_ttc_from_depth_noise_model():
     conf = ObstacleConfig(depth_rel_sigma=0.1, min_sigma=1e-6)
     pos = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 2.0]])

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 from ttclab.geometry import undistort_normalised
 
@@ -84,28 +83,39 @@ def _derotated_planes(
     uv: np.ndarray, R: np.ndarray | None, K: np.ndarray, dist: np.ndarray | None
 ) -> np.ndarray:
     """:func:`derotate_observations` as coordinate planes (2, W, M), tracks contiguous (the group sums)."""
-    uv = np.asarray(uv, dtype=np.float64)
-    M, W, _ = uv.shape
-    ok = np.isfinite(uv).all(axis=2).T  # (W, M)
+    uv = np.ascontiguousarray(uv, dtype=np.float64)
+    A = np.ascontiguousarray(R[-1].T[None] @ R, np.float64) if R is not None else np.zeros((0, 3, 3))
     if dist is None or not np.any(np.asarray(dist)):
-        x = (uv[..., 0].T - K[0, 2]) / K[0, 0]
-        y = (uv[..., 1].T - K[1, 2]) / K[1, 1]
-    else:
-        xy = np.full((W, M, 2), np.nan)
-        if ok.any():
-            xy[ok] = undistort_normalised(uv.transpose(1, 0, 2)[ok], K, dist)
-        x, y = xy[..., 0], xy[..., 1]
-    x[~ok] = np.nan
-    y[~ok] = np.nan
-    if R is None:
-        return np.stack([x, y])
-    R = np.asarray(R, dtype=np.float64)
-    A = (R[-1].T[None] @ R)[:, :, :, None]  # (W, 3, 3, 1): camera k -> current camera axes
-    # A (x, y, 1)ᵀ per row (this summation order reproduces the earlier einsum to the bit)
-    rx, ry, rz = (A[:, i, 0] * x + A[:, i, 2] + A[:, i, 1] * y for i in range(3))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.stack([rx / rz, ry / rz])
-    out[:, ~(rz > 1e-6)] = np.nan
+        return _derotate_pinhole(uv, A, float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]))
+    flat = uv.reshape(-1, 2)
+    ok = np.isfinite(flat).all(axis=1)
+    xy = np.full_like(flat, np.nan)
+    if ok.any():
+        xy[ok] = undistort_normalised(flat[ok], K, dist)
+    return _derotate_pinhole(xy.reshape(uv.shape), A, 1.0, 1.0, 0.0, 0.0)  # already normalised
+
+
+@njit(cache=True, error_model="numpy")
+def _derotate_pinhole(uv, A, fx, fy, cx, cy):
+    """:func:`_derotated_planes` of pinhole pixels (M, W, 2) (NaN = missing); ``A`` (W, 3, 3) the rotations
+    into the current camera's axes (none: (0, 3, 3), no de-rotation)."""
+    M, W, _ = uv.shape
+    out = np.full((2, W, M), np.nan)
+    for w in range(W):
+        for j in range(M):
+            u, v = uv[j, w, 0], uv[j, w, 1]
+            if not (np.isfinite(u) and np.isfinite(v)):
+                continue
+            x, y = (u - cx) / fx, (v - cy) / fy
+            if len(A) == 0:
+                out[0, w, j], out[1, w, j] = x, y
+                continue
+            # A (x, y, 1)ᵀ (this summation order reproduces the earlier einsum to the bit)
+            rx = A[w, 0, 0] * x + A[w, 0, 2] + A[w, 0, 1] * y
+            ry = A[w, 1, 0] * x + A[w, 1, 2] + A[w, 1, 1] * y
+            rz = A[w, 2, 0] * x + A[w, 2, 2] + A[w, 2, 1] * y
+            if rz > 1e-6:
+                out[0, w, j], out[1, w, j] = rx / rz, ry / rz
     return out
 
 
@@ -166,15 +176,9 @@ def optical_expansion(
     k = min(conf.neighbours + 1, len(idx_now))
     p_now = now[:, idx_now]  # (2, m)
     radius = conf.radius_frac * image_width / f
-    # neighbours beyond the radius are never members: the search stops there (missing ones: index m)
-    dist_nb, nb = cKDTree(p_now.T).query(p_now.T, k=k, distance_upper_bound=radius * (1 + 1e-9))
-    member = dist_nb <= radius
-    nb = idx_now[np.where(member, nb, 0)]  # (m, k) track indices, first = the track itself
-    d = np.asarray(depth_now_m, dtype=np.float64)
-    with np.errstate(invalid="ignore"):
-        rel = np.abs(d[nb] - d[nb[:, :1]]) / d[nb[:, :1]]
-    member &= ~(rel > conf.max_depth_ratio)  # unknown depth: no depth test
-    member[:, 0] = True
+    nb, member = _neighbours_within(np.ascontiguousarray(p_now.T), k, radius)
+    nb = idx_now[nb]  # (m, k) track indices, first = the track itself
+    _drop_other_surfaces(nb, member, np.ascontiguousarray(depth_now_m, np.float64), conf.max_depth_ratio)
     eta, se, ok, n_last = _group_expansion(
         X, nb, member, -np.asarray(t_s, dtype=np.float64), f, conf.min_members, conf.min_spread_px,
         conf.pixel_sigma,
@@ -185,6 +189,67 @@ def optical_expansion(
     sigma[rows] = se[ok]
     n_members[rows] = n_last[ok]
     return ExpansionResult(inv_ttc, sigma, n_members)
+
+
+@njit(cache=True)
+def _neighbours_within(p, k, radius):
+    """The ``k`` nearest points of every point within ``radius`` (itself first), by a sweep along x.
+
+    Args:
+        p: (m, 2) points; k: neighbours per point, itself included (k ≤ m); radius: search radius.
+
+    Returns:
+        (nb (m, k) indices sorted by distance, member (m, k) bool: a neighbour within the radius; slots
+        without one hold index 0).
+    """
+    m = p.shape[0]
+    order = np.argsort(p[:, 0], kind="mergesort")
+    xs = p[order, 0]
+    nb = np.zeros((m, k), np.int64)
+    member = np.zeros((m, k), np.bool_)
+    best_d = np.empty(k)
+    best_j = np.empty(k, np.int64)
+    r2 = radius * radius
+    for s in range(m):
+        i = order[s]
+        xi, yi = p[i, 0], p[i, 1]
+        best_d[0], best_j[0] = -1.0, i  # the point itself leads, even among duplicates
+        n = 1
+        for step in (1, -1):  # sweep right, then left, while x alone can still be close enough
+            t = s + step
+            while 0 <= t < m:
+                dx = xs[t] - xi
+                bound = r2 if n < k else min(r2, best_d[k - 1])
+                if dx * dx > bound:
+                    break
+                j = order[t]
+                dy = p[j, 1] - yi
+                d2 = dx * dx + dy * dy
+                if d2 <= bound and (n < k or d2 < best_d[k - 1]):
+                    q = n if n < k else k - 1  # insertion into the sorted list of the best k
+                    while q > 0 and best_d[q - 1] > d2:
+                        if q < k:
+                            best_d[q], best_j[q] = best_d[q - 1], best_j[q - 1]
+                        q -= 1
+                    best_d[q], best_j[q] = d2, j
+                    n = min(n + 1, k)
+                t += step
+        for q in range(n):
+            nb[i, q] = best_j[q]
+            member[i, q] = True
+    return nb, member
+
+
+@njit(cache=True, error_model="numpy")
+def _drop_other_surfaces(nb, member, depth_m, max_depth_ratio):
+    """In place: neighbours whose current depth differs from the group's own track by more than
+    ``max_depth_ratio`` of it are not members (an unknown depth is no test)."""
+    m, k = nb.shape
+    for r in range(m):
+        d0 = depth_m[nb[r, 0]]
+        for j in range(1, k):
+            if member[r, j] and np.abs(depth_m[nb[r, j]] - d0) / d0 > max_depth_ratio:
+                member[r, j] = False
 
 
 @njit(cache=True)

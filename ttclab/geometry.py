@@ -334,6 +334,12 @@ def motion_primitive(cpa: np.ndarray, tie_cpa_m: float = 0.05) -> np.ndarray:
         (..., 2) unit vectors (m_x, m_z); NaN where cpa is NaN.
     """
     cpa = np.asarray(cpa, dtype=np.float64)
+    if cpa.shape == (3,):  # one CPA (the frame's primitive): the same arithmetic without array overhead
+        gx, gz = float(cpa[0]), float(cpa[2])
+        if np.isnan(gx) or np.isnan(gz):
+            return np.full(2, np.nan)
+        n = float(np.sqrt(gx * gx + gz * gz))
+        return np.array([1.0, 0.0]) if n < tie_cpa_m else np.array([-gx / n, -gz / n])
     g = np.stack([cpa[..., 0], cpa[..., 2]], axis=-1)
     norm = np.linalg.norm(g, axis=-1, keepdims=True)
     with np.errstate(invalid="ignore", divide="ignore"):

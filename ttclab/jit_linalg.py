@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["cholesky_solve", "eig_extremes", "rodrigues", "well_conditioned"]
+__all__ = ["cholesky_solve", "eig_extremes", "rodrigues", "rotation_log", "well_conditioned"]
 
 
 @njit(cache=True, error_model="numpy")
@@ -110,3 +110,32 @@ def rodrigues(v0, v1, v2):
     E[1, 2] -= a * v0
     E[2, 1] += a * v0
     return E
+
+
+@njit(cache=True, error_model="numpy")
+def rotation_log(R):
+    """(3, 3) rotation matrix → rotation vector (rad), as :func:`ttclab.geometry.so3_log`: θ / (2 sin θ)
+    times the skew part; near θ = π, where that vanishes, the axis is the largest column of the symmetric
+    part (R + Rᵀ) / 2 − cos θ I = (1 − cos θ) a aᵀ."""
+    v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    cos_th = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
+    th = np.arccos(cos_th)
+    out = np.empty(3)
+    if th > np.pi - 1e-3:
+        # the axis up to sign from the symmetric part, the sign from the skew part (2 sin θ a)
+        i = 0
+        for j in range(1, 3):
+            if R[j, j] > R[i, i]:
+                i = j
+        col = np.empty(3)
+        for j in range(3):
+            col[j] = 0.5 * (R[j, i] + R[i, j]) - (cos_th if i == j else 0.0)
+        nrm = np.sqrt(col[0] * col[0] + col[1] * col[1] + col[2] * col[2])
+        sgn = 1.0 if col[0] * v0 + col[1] * v1 + col[2] * v2 >= 0 else -1.0
+        for j in range(3):
+            out[j] = sgn * th * col[j] / nrm
+        return out
+    s = np.sin(th)
+    scale = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * (s if s > 1e-12 else 1.0))
+    out[0], out[1], out[2] = scale * v0, scale * v1, scale * v2
+    return out

@@ -22,6 +22,9 @@ among several "certain" obstacles would set the frame TTC and the primitive). Th
 when its probability exceeds ``alarm_probability``; the motion primitive points away from that
 obstacle's (weighted) closest point of approach (an ablation: for an obstacle across the path, the CPA of
 its part nearest in time, :func:`nearer_side_cpa`).
+
+Size: one stage (per-track η, grouping, per-obstacle estimates and cue fusion, the ablation's side rule)
+with the compiled kernels of its per-frame loops.
 """
 
 from __future__ import annotations
@@ -255,17 +258,27 @@ def inverse_ttc_from_depth(
             "ObstacleConfig.depth_rel_sigma is None (the depth back-end's error model): resolve it with "
             "PipelineConfig.with_depth_error_model() before deciding"
         )
-    z = position[:, 2]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        eta = -velocity[:, 2] / z
+    z, v_z, se_v_z = (np.asarray(a, np.float64)[:, 2] for a in (position, velocity, velocity_se))
+    span = np.asarray(t_span_s, np.float64)
+    return _inverse_ttc_from_depth(z, v_z, se_v_z, span, float(conf.depth_rel_sigma), float(conf.min_sigma))
+
+
+@njit(cache=True, error_model="numpy")
+def _inverse_ttc_from_depth(z, v_z, se_v_z, t_span_s, depth_rel_sigma, min_sigma):
+    """:func:`inverse_ttc_from_depth` on the depth components (M,)."""
+    eta, sigma = np.empty(len(z)), np.empty(len(z))
+    for i in range(len(z)):
+        e = -v_z[i] / z[i]
         # two samples at depth z, each with relative noise depth_rel_sigma: σ_v = √2 σ_z / Δt
-        model = np.sqrt(2.0) * conf.depth_rel_sigma * z / np.maximum(t_span_s, 1e-3)
-        se_vz = np.where(np.isfinite(velocity_se[:, 2]), velocity_se[:, 2], model)
+        se = se_v_z[i]
+        if not np.isfinite(se):
+            se = np.sqrt(2.0) * depth_rel_sigma * z[i] / max(t_span_s[i], 1e-3)
         # the depth itself is uncertain too: η = −v_z / r_z scales with 1 / r_z
-        sigma = np.maximum(np.hypot(se_vz / z, eta * conf.depth_rel_sigma), conf.min_sigma)
-    bad = ~(np.isfinite(eta) & np.isfinite(sigma) & (z > 0))
-    eta[bad] = np.nan
-    sigma[bad] = np.nan
+        s = np.hypot(se / z[i], e * depth_rel_sigma)
+        if s < min_sigma:
+            s = min_sigma
+        ok = np.isfinite(e) and np.isfinite(s) and z[i] > 0
+        eta[i], sigma[i] = (e, s) if ok else (np.nan, np.nan)
     return eta, sigma
 
 
@@ -273,14 +286,22 @@ def fuse_inverse_ttc(
     eta_a: np.ndarray, sigma_a: np.ndarray, eta_b: np.ndarray, sigma_b: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Inverse-variance fusion of two estimates of η; where one is missing the other is kept."""
-    wa = np.where(np.isfinite(eta_a) & np.isfinite(sigma_a), 1.0 / np.square(sigma_a), 0.0)
-    wb = np.where(np.isfinite(eta_b) & np.isfinite(sigma_b), 1.0 / np.square(sigma_b), 0.0)
-    w = wa + wb
-    with np.errstate(invalid="ignore", divide="ignore"):
-        eta = (np.nan_to_num(eta_a) * wa + np.nan_to_num(eta_b) * wb) / w
-        sigma = 1.0 / np.sqrt(w)
-    eta[w == 0] = np.nan
-    sigma[w == 0] = np.nan
+    return _fuse_inverse_ttc(*(np.asarray(a, np.float64) for a in (eta_a, sigma_a, eta_b, sigma_b)))
+
+
+@njit(cache=True, error_model="numpy")
+def _fuse_inverse_ttc(eta_a, sigma_a, eta_b, sigma_b):
+    """:func:`fuse_inverse_ttc` on (M,) arrays."""
+    eta, sigma = np.full(len(eta_a), np.nan), np.full(len(eta_a), np.nan)
+    for i in range(len(eta_a)):
+        a_ok = np.isfinite(eta_a[i]) and np.isfinite(sigma_a[i])
+        b_ok = np.isfinite(eta_b[i]) and np.isfinite(sigma_b[i])
+        wa = 1.0 / (sigma_a[i] * sigma_a[i]) if a_ok else 0.0
+        wb = 1.0 / (sigma_b[i] * sigma_b[i]) if b_ok else 0.0
+        w = wa + wb
+        if w != 0:
+            eta[i] = ((eta_a[i] * wa if a_ok else 0.0) + (eta_b[i] * wb if b_ok else 0.0)) / w
+            sigma[i] = 1.0 / np.sqrt(w)
     return eta, sigma
 
 
@@ -324,55 +345,63 @@ def robust_means(
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`robust_mean` of every group at once (members labelled 0..n_groups−1; NaN members ignored);
     ``common`` is one share for all groups or (n_groups,) shares."""
-    ok = np.isfinite(eta) & np.isfinite(sigma) & (sigma > 0)
-    e, s, lab = eta[ok], sigma[ok], label[ok]
-    nan = np.full(n_groups, np.nan)
-    if not len(e):
-        return nan, nan.copy()
-    w = 1.0 / s**2
+    common = np.broadcast_to(np.asarray(common, np.float64), (n_groups,))
+    return _robust_means(np.asarray(eta, np.float64), np.asarray(sigma, np.float64),
+                         np.asarray(label, np.int64), int(n_groups), np.ascontiguousarray(common),
+                         float(robust_k))  # fmt: skip
 
-    def wmean(weights):
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.bincount(lab, weights=weights * e, minlength=n_groups) / np.bincount(
-                lab, weights=weights, minlength=n_groups)  # fmt: skip
 
-    est = wmean(w)
-    hw = w
+@njit(cache=True, error_model="numpy")
+def _robust_means(eta, sigma, label, n_groups, common, robust_k):
+    """:func:`robust_means` with (n_groups,) ``common`` shares: per-group sums in member order."""
+    n = 0
+    for i in range(len(eta)):
+        if np.isfinite(eta[i]) and np.isfinite(sigma[i]) and sigma[i] > 0:
+            n += 1
+    est = np.full(n_groups, np.nan)
+    out = np.full(n_groups, np.nan)
+    if n == 0:
+        return est, out
+    e, s, lab, w = np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n)
+    n = 0
+    for i in range(len(eta)):
+        if np.isfinite(eta[i]) and np.isfinite(sigma[i]) and sigma[i] > 0:
+            e[n], s[n], lab[n] = eta[i], sigma[i], label[i]
+            w[n] = 1.0 / (sigma[i] * sigma[i])
+            n += 1
+    num, den = np.zeros(n_groups), np.zeros(n_groups)
+    for i in range(n):
+        num[lab[i]] += w[i] * e[i]
+        den[lab[i]] += w[i]
+    est = num / den
+    hw = w.copy()
     for _ in range(2):  # Huber re-weighting around each group's estimate
-        r = np.abs(e - est[lab]) / s
-        hw = w * np.minimum(1.0, robust_k / np.maximum(r, 1e-12))
-        est = wmean(hw)
-    cnt = np.bincount(lab, minlength=n_groups)
-    hsum = np.bincount(lab, weights=hw, minlength=n_groups)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        var_mean = np.bincount(lab, weights=hw * s**2, minlength=n_groups) / hsum
-        var = common * var_mean + (1.0 - common) / hsum
-        r2 = np.minimum(((e - est[lab]) / s) ** 2, robust_k**2)
-        chi2 = np.bincount(lab, weights=r2, minlength=n_groups)
-        inflate = np.where(cnt > 1, np.maximum(1.0, chi2 / np.maximum(cnt - 1, 1)), 1.0)
-    out = np.sqrt(var * inflate)
-    est[cnt == 0] = np.nan
-    out[cnt == 0] = np.nan
+        num[:], den[:] = 0.0, 0.0
+        for i in range(n):
+            r = np.abs(e[i] - est[lab[i]]) / s[i]
+            hw[i] = w[i] * min(1.0, robust_k / max(r, 1e-12))
+            num[lab[i]] += hw[i] * e[i]
+            den[lab[i]] += hw[i]
+        est = num / den
+    cnt = np.zeros(n_groups, np.int64)
+    hsum, vsum, chi2 = np.zeros(n_groups), np.zeros(n_groups), np.zeros(n_groups)
+    for i in range(n):
+        g = lab[i]
+        cnt[g] += 1
+        hsum[g] += hw[i]
+        vsum[g] += hw[i] * (s[i] * s[i])
+        chi2[g] += min(((e[i] - est[g]) / s[i]) ** 2, robust_k**2)
+    for g in range(n_groups):
+        if cnt[g] == 0:
+            est[g] = np.nan
+            continue
+        var = common[g] * (vsum[g] / hsum[g]) + (1.0 - common[g]) / hsum[g]
+        inflate = max(1.0, chi2[g] / max(cnt[g] - 1, 1)) if cnt[g] > 1 else 1.0
+        out[g] = np.sqrt(var * inflate)
     return est, out
 
 
-def combine_cues_arrays(
-    eta_d: np.ndarray, sig_d: np.ndarray, eta_e: np.ndarray, sig_e: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`combine_cues` element-wise."""
-    has_e = np.isfinite(eta_e) & np.isfinite(sig_e)
-    has_d = np.isfinite(eta_d) & np.isfinite(sig_d)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        wd, we = 1.0 / sig_d**2, 1.0 / sig_e**2
-        eta = (wd * eta_d + we * eta_e) / (wd + we)
-        sig = 1.0 / np.sqrt(wd + we)
-        gap = np.abs(eta_d - eta_e)
-        sig = np.where(gap > 2.0 * np.hypot(sig_d, sig_e), np.maximum(sig, 0.5 * gap), sig)
-    eta = np.where(has_d & has_e, eta, np.where(has_e, eta_e, eta_d))
-    sig = np.where(has_d & has_e, sig, np.where(has_e, sig_e, sig_d))
-    return eta, sig
-
-
+@njit(cache=True, error_model="numpy")
 def combine_cues(eta_d: float, sig_d: float, eta_e: float, sig_e: float) -> tuple[float, float]:
     """Inverse-variance fusion of the depth and the expansion estimate of one obstacle; when they disagree
     beyond their errors the fused error grows to cover half their difference (a conflict lowers the
@@ -387,7 +416,7 @@ def combine_cues(eta_d: float, sig_d: float, eta_e: float, sig_e: float) -> tupl
     gap = abs(eta_d - eta_e)
     if gap > 2.0 * np.hypot(sig_d, sig_e):
         sig = max(sig, 0.5 * gap)
-    return float(eta), float(sig)
+    return eta, sig
 
 
 def nearer_side_cpa(
@@ -533,56 +562,109 @@ def group_obstacles(
         ``Obstacles`` (empty arrays and best = −1 when there is no candidate).
     """
     M = len(position)
-    label = np.full(M, -1, np.int64)
-    usable = candidate & np.isfinite(eta) & np.isfinite(sigma) & np.isfinite(position).all(axis=1)
-    idx = np.flatnonzero(usable)
-    if len(idx) == 0:
-        e = np.zeros(0)
-        return Obstacles(label, e, e.copy(), e.copy(), e.copy(), np.zeros(0, np.int64), np.zeros((0, 3)),
-                         np.zeros(0, np.int64), -1)  # fmt: skip
-    p = position[idx]
-    z = p[:, 2]
-    n = len(idx)
-    n_obs, comp = link_components(p, conf.link_m, conf.link_rel)
-    label[idx] = comp
-    count = np.bincount(comp, minlength=n_obs)
-    # the front of each obstacle: its nearest max(⌈q·n⌉, min_front) members (all when fewer)
-    order = np.lexsort((z, comp))
-    starts = np.concatenate([[0], np.cumsum(count)[:-1]])
-    rank = np.empty(n, np.int64)
-    rank[order] = np.arange(n) - np.repeat(starts, count)
-    n_front = np.maximum(np.ceil(conf.front_quantile * count), np.minimum(conf.min_front, count))
-    front = rank < n_front[comp]
-    f_idx = np.flatnonzero(front)
-    f_lab = comp[f_idx]
-    e_f, s_f, c_f = eta[idx][f_idx], sigma[idx][f_idx], cpa[idx][f_idx]
-    if eta_expansion is not None and sigma_expansion is not None:
-        ee = np.asarray(eta_expansion, np.float64)[idx][f_idx]
-        se = np.asarray(sigma_expansion, np.float64)[idx][f_idx]
-        # both cues in one call: the expansion estimates as groups n_obs..2·n_obs−1
-        common = np.repeat([conf.depth_common, conf.expansion_common], n_obs)
-        both, both_sig = robust_means(np.concatenate([e_f, ee]), np.concatenate([s_f, se]),
-                                      np.concatenate([f_lab, f_lab + n_obs]), 2 * n_obs, common,
-                                      conf.robust_k)  # fmt: skip
-        inv, sig = combine_cues_arrays(both[:n_obs], both_sig[:n_obs], both[n_obs:], both_sig[n_obs:])
-    else:
-        inv, sig = robust_means(e_f, s_f, f_lab, n_obs, conf.depth_common, conf.robust_k)
-    w = 1.0 / s_f**2
-    wsum = np.bincount(f_lab, weights=w, minlength=n_obs)
-    ocpa = np.stack([np.bincount(f_lab, weights=w * c_f[:, k], minlength=n_obs) for k in range(3)], 1)
-    ocpa /= wsum[:, None]
-    # the front member with the largest η
-    best_member = np.lexsort((-e_f, f_lab))
-    first = np.concatenate([[True], f_lab[best_member][1:] != f_lab[best_member][:-1]])
-    front_track = np.full(n_obs, -1, np.int64)
-    front_track[f_lab[best_member][first]] = idx[f_idx[best_member][first]]
+    has_x = eta_expansion is not None and sigma_expansion is not None
+    ex = np.ascontiguousarray(eta_expansion if has_x else np.zeros(M), np.float64)
+    sx = np.ascontiguousarray(sigma_expansion if has_x else np.zeros(M), np.float64)
+    arrays = (np.ascontiguousarray(a, np.float64) for a in (position, eta, sigma, cpa))
+    label, inv, sig, count, ocpa, front_track, z, best = _group_obstacles(
+        *arrays, np.ascontiguousarray(candidate, np.bool_), float(alarm_ttc_s), float(conf.link_m),
+        float(conf.link_rel), float(conf.front_quantile), int(conf.min_front), float(conf.depth_common),
+        float(conf.expansion_common), float(conf.robust_k), int(conf.min_tracks), has_x, ex, sx,
+    )  # fmt: skip
     with np.errstate(divide="ignore"):
         ttc = np.where(inv > 0, 1.0 / inv, np.inf)
-    z = (inv - 1.0 / alarm_ttc_s) / sig
     p_alarm = ndtr(z)  # = 1 − Φ((1/T − η) / σ)
-    eligible = count >= conf.min_tracks
-    best = -1
-    if eligible.any():  # the largest z (= P, which saturates at 0 and 1 in floating point), then η
-        cand = np.flatnonzero(eligible)
-        best = int(cand[np.lexsort((-inv[cand], -z[cand]))[0]])
-    return Obstacles(label, inv, ttc, sig, p_alarm, count, ocpa, front_track, best)
+    return Obstacles(label, inv, ttc, sig, p_alarm, count, ocpa, front_track, int(best))
+
+
+@njit(cache=True, error_model="numpy")
+def _group_obstacles(position, eta, sigma, cpa, candidate, alarm_ttc_s, link_m, link_rel, front_quantile,
+                     min_front, depth_common, expansion_common, robust_k, min_tracks, has_x, eta_x, sigma_x):
+    """:func:`group_obstacles` up to P(TTC < T): (label (M,), η (O,), σ (O,), members (O,), front CPA (O, 3),
+    front track (O,), z = (η − 1/T) / σ (O,), best obstacle or −1)."""
+    M = len(position)
+    label = np.full(M, -1, np.int64)
+    idx = np.empty(M, np.int64)
+    n = 0
+    for i in range(M):
+        if (candidate[i] and np.isfinite(eta[i]) and np.isfinite(sigma[i]) and np.isfinite(position[i, 0])
+                and np.isfinite(position[i, 1]) and np.isfinite(position[i, 2])):  # fmt: skip
+            idx[n] = i
+            n += 1
+    idx = idx[:n]
+    if n == 0:
+        e, none = np.zeros(0), np.zeros(0, np.int64)
+        return label, e, e.copy(), none, np.zeros((0, 3)), none.copy(), e.copy(), -1
+    p = np.empty((n, 3))
+    for a in range(n):
+        p[a] = position[idx[a]]
+    reach = link_m + link_rel * p[:, 2].max()  # no pair links farther apart (link_components)
+    comp = _link_sweep(p, np.argsort(p[:, 0], kind="mergesort"), link_m, link_rel, reach)
+    n_obs = comp.max() + 1
+    count = np.zeros(n_obs, np.int64)
+    for a in range(n):
+        label[idx[a]] = comp[a]
+        count[comp[a]] += 1
+    # the front of each obstacle: its nearest max(⌈q·n⌉, min_front) members (all when fewer); ties of
+    # depth keep the members' order
+    front = np.zeros(n, np.bool_)
+    members = np.empty(n, np.int64)
+    for g in range(n_obs):
+        k = 0
+        for a in range(n):
+            if comp[a] == g:
+                members[k] = a
+                k += 1
+        zs = np.empty(k)
+        for r in range(k):
+            zs[r] = p[members[r], 2]
+        by_depth = np.argsort(zs, kind="mergesort")
+        n_front = max(np.ceil(front_quantile * k), float(min(min_front, k)))
+        for r in range(k):
+            if r < n_front:
+                front[members[by_depth[r]]] = True
+    n_f = 0
+    for a in range(n):
+        n_f += front[a]
+    f_pos, f_lab = np.empty(n_f, np.int64), np.empty(n_f, np.int64)
+    e_f, s_f, c_f = np.empty(n_f), np.empty(n_f), np.empty((n_f, 3))
+    m = 0
+    for a in range(n):
+        if front[a]:
+            i = idx[a]
+            f_pos[m], f_lab[m], e_f[m], s_f[m] = a, comp[a], eta[i], sigma[i]
+            c_f[m] = cpa[i]
+            m += 1
+    inv, sig = _robust_means(e_f, s_f, f_lab, n_obs, np.full(n_obs, depth_common), robust_k)
+    if has_x:
+        ee, se = np.empty(n_f), np.empty(n_f)
+        for m in range(n_f):
+            ee[m], se[m] = eta_x[idx[f_pos[m]]], sigma_x[idx[f_pos[m]]]
+        inv_x, sig_x = _robust_means(ee, se, f_lab, n_obs, np.full(n_obs, expansion_common), robust_k)
+        for g in range(n_obs):
+            inv[g], sig[g] = combine_cues(inv[g], sig[g], inv_x[g], sig_x[g])
+    # the front's CPA weighted by 1 / σ², and its member with the largest η (ties: the first)
+    wsum = np.zeros(n_obs)
+    ocpa = np.zeros((n_obs, 3))
+    front_track = np.full(n_obs, -1, np.int64)
+    best_e = np.full(n_obs, -np.inf)
+    for m in range(n_f):
+        g = f_lab[m]
+        w = 1.0 / s_f[m] ** 2
+        wsum[g] += w
+        for c in range(3):
+            ocpa[g, c] += w * c_f[m, c]
+        if front_track[g] < 0 or e_f[m] > best_e[g]:
+            best_e[g], front_track[g] = e_f[m], idx[f_pos[m]]
+    z = np.empty(n_obs)
+    best, z_best, inv_best = -1, np.nan, np.nan
+    for g in range(n_obs):
+        for c in range(3):
+            ocpa[g, c] /= wsum[g]
+        z[g] = (inv[g] - 1.0 / alarm_ttc_s) / sig[g]
+        # the most threatening: the largest z (P saturates at 0 and 1 in floating point), then η (NaN last)
+        zg = z[g] if np.isfinite(z[g]) or np.isinf(z[g]) else -np.inf
+        ig = inv[g] if not np.isnan(inv[g]) else -np.inf
+        if count[g] >= min_tracks and (best < 0 or zg > z_best or (zg == z_best and ig > inv_best)):
+            best, z_best, inv_best = g, zg, ig
+    return label, inv, sig, count, ocpa, front_track, z, best

@@ -23,6 +23,9 @@ the same residuals): a rotation error held fixed is absorbed by a sideways centr
 points. With ``anchor="current"`` the landmarks are the current frame's lifted points and the earlier
 poses start from the current one, so a BA pose broken by noisy depth at close range is not the start
 (docs/sba.md §9).
+
+Size: one stage (the two resection solvers, the information-weighted fusion with the BA's poses) with the
+compiled kernels of its per-frame loops.
 """
 
 from __future__ import annotations
@@ -32,8 +35,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numba import njit
 
-from ttclab.geometry import so3_exp, so3_log, undistort_normalised
-from ttclab.jit_linalg import cholesky_solve, rodrigues, well_conditioned
+from ttclab.geometry import undistort_normalised
+from ttclab.jit_linalg import cholesky_solve, rodrigues, rotation_log, well_conditioned
 from ttclab.sba import SBAResult
 
 __all__ = [
@@ -133,11 +136,33 @@ def resect_translations(
         rays, use, p, np.ascontiguousarray(R, np.float64), c0.copy(), conf.huber_px / focal_px,
         conf.min_points, conf.iterations,
     )  # fmt: skip
-    seen = (use & np.isfinite(rays).all(axis=2)).any(axis=1) & np.isfinite(p).all(axis=1)
-    depth_scale = float(np.median(np.linalg.norm(p[seen] - c0[-1], axis=1))) if seen.any() else 0.0
-    moved = np.linalg.norm(c - c0, axis=1) > conf.max_shift_rel * max(depth_scale, 1e-3)
-    c[moved] = c0[moved]
+    moved = _undo_large_shifts(rays, use, p, c0, c, conf.max_shift_rel)
     return c, refined & ~moved
+
+
+@njit(cache=True, error_model="numpy")
+def _undo_large_shifts(rays, use, p, c0, c, max_shift_rel):
+    """Frames whose centre moved by more than ``max_shift_rel`` times the median range of the seen
+    landmarks from the current BA centre get ``c0`` back (in place); returns them (W,) bool."""
+    M, W, _ = rays.shape
+    rng = np.empty(M)
+    n = 0
+    for j in range(M):
+        for k in range(W):
+            if _usable(rays, use, p, j, k):
+                d0, d1, d2 = p[j, 0] - c0[W - 1, 0], p[j, 1] - c0[W - 1, 1], p[j, 2] - c0[W - 1, 2]
+                rng[n] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                n += 1
+                break
+    depth_scale = np.median(rng[:n]) if n else 0.0
+    thr = max_shift_rel * max(depth_scale, 1e-3)
+    moved = np.zeros(W, np.bool_)
+    for k in range(W):
+        d0, d1, d2 = c[k, 0] - c0[k, 0], c[k, 1] - c0[k, 1], c[k, 2] - c0[k, 2]
+        if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) > thr:
+            moved[k] = True
+            c[k, 0], c[k, 1], c[k, 2] = c0[k, 0], c0[k, 1], c0[k, 2]
+    return moved
 
 
 def _kernel_inputs(rays: np.ndarray, mask: np.ndarray, landmarks: np.ndarray):
@@ -155,13 +180,28 @@ def _usable(rays, use, p, j, k):
 
 
 @njit(cache=True, error_model="numpy")
+def _unit_rays(rays, use, p, k, ok, b):
+    """Frame k's usable observations (into ``ok`` (M,)) and their unit rays b̂ (into ``b`` (M, 3)), once
+    per frame instead of once per iteration."""
+    for j in range(len(ok)):
+        ok[j] = _usable(rays, use, p, j, k)
+        if ok[j]:
+            x, y = rays[j, k, 0], rays[j, k, 1]
+            nrm = np.sqrt(x * x + y * y + 1.0)
+            b[j, 0], b[j, 1], b[j, 2] = x / nrm, y / nrm, 1.0 / nrm
+
+
+@njit(cache=True, error_model="numpy")
 def _resect_translations_kernel(rays, use, p, R, c, thr, min_points, iterations):
     """:func:`resect_translations` in place on ``c``; returns it and the refined frames."""
     M, W, _ = rays.shape
     refined = np.zeros(W, np.bool_)
     S = np.empty((3, 3))
     rhs = np.empty((3, 1))
+    ok = np.empty(M, np.bool_)
+    b = np.empty((M, 3))
     for k in range(W):
+        _unit_rays(rays, use, p, k, ok, b)
         Rk = R[k]
         ck0 = Rk[0, 0] * c[k, 0] + Rk[1, 0] * c[k, 1] + Rk[2, 0] * c[k, 2]  # R_kᵀ c_k
         ck1 = Rk[0, 1] * c[k, 0] + Rk[1, 1] * c[k, 1] + Rk[2, 1] * c[k, 2]
@@ -171,7 +211,7 @@ def _resect_translations_kernel(rays, use, p, R, c, thr, min_points, iterations)
             sw = s00 = s01 = s02 = s11 = s12 = s22 = r0 = r1 = r2 = 0.0
             n_ok = 0
             for j in range(M):
-                if not _usable(rays, use, p, j, k):
+                if not ok[j]:
                     continue
                 pj0, pj1, pj2 = p[j, 0], p[j, 1], p[j, 2]
                 pk0 = Rk[0, 0] * pj0 + Rk[1, 0] * pj1 + Rk[2, 0] * pj2
@@ -180,9 +220,7 @@ def _resect_translations_kernel(rays, use, p, R, c, thr, min_points, iterations)
                 y0, y1, y2 = pk0 - ck0, pk1 - ck1, pk2 - ck2
                 if y2 <= 1e-3:
                     continue
-                x, y = rays[j, k, 0], rays[j, k, 1]
-                nrm = np.sqrt(x * x + y * y + 1.0)
-                b0, b1, b2 = x / nrm, y / nrm, 1.0 / nrm
+                b0, b1, b2 = b[j, 0], b[j, 1], b[j, 2]
                 by = b0 * y0 + b1 * y1 + b2 * y2
                 ang = np.sqrt(max(y0 * y0 + y1 * y1 + y2 * y2 - by * by, 0.0)) / y2
                 w = min(1.0, thr / max(ang, 1e-12)) / (y2 * y2)
@@ -259,15 +297,26 @@ def resect_poses(
     solved, ang, info_rot = _resect_poses_kernel(
         rays, use, p, R, c, conf.huber_px / focal_px, conf.min_points, conf.iterations, todo
     )
-    # per-frame median of the used residuals (the unused are inf: sorted to the end)
-    M, W = use.shape
-    n_ok = np.isfinite(ang).sum(axis=1)
-    srt = np.sort(ang, axis=1) if M else np.full((W, 1), np.inf)
-    lo, hi = np.maximum(n_ok - 1, 0) // 2, n_ok // 2
-    mid = 0.5 * (srt[np.arange(W), lo] + srt[np.arange(W), np.minimum(hi, max(M - 1, 0))])
-    resid_px = np.where(n_ok > 0, mid * focal_px, np.inf)
+    resid_px = _finite_row_medians(ang) * focal_px  # inf where a frame has no residual
     R[~solved], c[~solved] = np.asarray(R0)[~solved], np.asarray(c0)[~solved]
     return R, c, solved, resid_px, info_rot * (focal_px / conf.pixel_sigma_px) ** 2
+
+
+@njit(cache=True, error_model="numpy")
+def _finite_row_medians(a):
+    """(W,) median of each row's finite values of a (W, M) array (inf where a row has none)."""
+    W, M = a.shape
+    out = np.full(W, np.inf)
+    buf = np.empty(M)
+    for k in range(W):
+        n = 0
+        for j in range(M):
+            if np.isfinite(a[k, j]):
+                buf[n] = a[k, j]
+                n += 1
+        if n:
+            out[k] = np.median(buf[:n])
+    return out
 
 
 @njit(cache=True, error_model="numpy")
@@ -291,9 +340,12 @@ def _resect_poses_kernel(rays, use, p, R, c, thr, min_points, iterations, frames
     H = np.empty((6, 6))
     g = np.empty((6, 1))
     Rn = np.empty((3, 3))
+    ok = np.empty(M, np.bool_)
+    b = np.empty((M, 3))
     for k in range(W):
         if not frames[k]:
             continue
+        _unit_rays(rays, use, p, k, ok, b)
         n_ok = 0
         for it in range(iterations + 2):  # one step more than the translation-only solver: non-linear
             last = it == iterations + 1  # the last pass only evaluates the residuals of the final pose
@@ -307,7 +359,7 @@ def _resect_poses_kernel(rays, use, p, R, c, thr, min_points, iterations, frames
             g0 = g1 = g2 = g3 = g4 = g5 = 0.0
             n_ok = 0
             for j in range(M):
-                if not _usable(rays, use, p, j, k):
+                if not ok[j]:
                     continue
                 v0, v1, v2 = p[j, 0] - c0, p[j, 1] - c1, p[j, 2] - c2
                 y0 = Rk[0, 0] * v0 + Rk[1, 0] * v1 + Rk[2, 0] * v2
@@ -315,9 +367,7 @@ def _resect_poses_kernel(rays, use, p, R, c, thr, min_points, iterations, frames
                 y2 = Rk[0, 2] * v0 + Rk[1, 2] * v1 + Rk[2, 2] * v2
                 if y2 <= 1e-3:
                     continue
-                x, y = rays[j, k, 0], rays[j, k, 1]
-                nrm = np.sqrt(x * x + y * y + 1.0)
-                b0, b1, b2 = x / nrm, y / nrm, 1.0 / nrm
+                b0, b1, b2 = b[j, 0], b[j, 1], b[j, 2]
                 q0 = y1 * b2 - y2 * b1
                 q1 = y2 * b0 - y0 * b2
                 q2 = y0 * b1 - y1 * b0
@@ -457,22 +507,69 @@ def fuse_rotations(R_depth: np.ndarray, R_bearing: np.ndarray, info_depth: np.nd
     minimum of the two Gaussian rotation errors' sum. Frames whose summed information is singular keep the
     bearings' rotation.
     """
-    Rd, Rb = np.asarray(R_depth, np.float64), np.asarray(R_bearing, np.float64)
-    delta = so3_log(np.einsum("wba,wbc->wac", Rd, Rb))
-    total = np.asarray(info_depth, np.float64) + np.asarray(info_bearing, np.float64)
-    ev = np.linalg.eigvalsh(total)
-    ok = ev[:, 0] > 1e-9 * np.maximum(ev[:, -1], 1e-300)
+    return _fuse_rotations_kernel(*(np.ascontiguousarray(a, np.float64)
+                                    for a in (R_depth, R_bearing, info_depth, info_bearing)))  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _fuse_rotations_kernel(Rd, Rb, Id, Ib):
+    """:func:`fuse_rotations` on (W, 3, 3) stacks."""
     out = Rb.copy()
-    if ok.any():
-        step = np.linalg.solve(total[ok], (np.asarray(info_bearing)[ok] @ delta[ok][..., None]))[..., 0]
-        out[ok] = Rd[ok] @ so3_exp(step)
+    D = np.empty((3, 3))
+    T = np.empty((3, 3))
+    rhs = np.empty((3, 1))
+    for k in range(len(Rd)):
+        for i in range(3):
+            for e in range(3):
+                D[i, e] = Rd[k, 0, i] * Rb[k, 0, e] + Rd[k, 1, i] * Rb[k, 1, e] + Rd[k, 2, i] * Rb[k, 2, e]
+                T[i, e] = Id[k, i, e] + Ib[k, i, e]
+        if not well_conditioned(T, 1e-9):
+            continue
+        delta = rotation_log(D)
+        for i in range(3):
+            rhs[i, 0] = Ib[k, i, 0] * delta[0] + Ib[k, i, 1] * delta[1] + Ib[k, i, 2] * delta[2]
+        step = cholesky_solve(T, rhs)
+        E = rodrigues(step[0, 0], step[1, 0], step[2, 0])
+        for i in range(3):
+            for e in range(3):
+                out[k, i, e] = Rd[k, i, 0] * E[0, e] + Rd[k, i, 1] * E[1, e] + Rd[k, i, 2] * E[2, e]
     return out
 
 
+@njit(cache=True, error_model="numpy")
 def _rotation_angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-    """(W,) angles between two stacks of rotations."""
-    d = np.einsum("wba,wbc->wac", Ra, Rb)
-    return np.degrees(np.arccos(np.clip((np.trace(d, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)))
+    """(W,) angles between two stacks of rotations (degrees): tr(Raᵀ Rb) = 1 + 2 cos θ."""
+    out = np.empty(len(Ra))
+    for k in range(len(Ra)):
+        tr = 0.0
+        for i in range(3):
+            for e in range(3):
+                tr += Ra[k, i, e] * Rb[k, i, e]
+        out[k] = np.degrees(np.arccos(min(1.0, max(-1.0, (tr - 1.0) / 2.0))))
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _to_first_camera(R, c, landmarks):
+    """Poses (W, 3, 3), (W, 3) and landmarks (M, 3) re-expressed with camera 0 as the world (R_0ᵀ R_k,
+    R_0ᵀ (c_k − c_0), R_0ᵀ (p − c_0))."""
+    R0, c0 = R[0].copy(), c[0].copy()
+    R_out = np.empty_like(R)
+    for k in range(len(R)):
+        for i in range(3):
+            for e in range(3):
+                R_out[k, i, e] = R0[0, i] * R[k, 0, e] + R0[1, i] * R[k, 1, e] + R0[2, i] * R[k, 2, e]
+    c_out = np.empty_like(c)
+    for k in range(len(c)):
+        for i in range(3):
+            c_out[k, i] = (R0[0, i] * (c[k, 0] - c0[0]) + R0[1, i] * (c[k, 1] - c0[1])
+                           + R0[2, i] * (c[k, 2] - c0[2]))  # fmt: skip
+    p_out = np.empty_like(landmarks)
+    for j in range(len(landmarks)):
+        for i in range(3):
+            p_out[j, i] = (R0[0, i] * (landmarks[j, 0] - c0[0]) + R0[1, i] * (landmarks[j, 1] - c0[1])
+                           + R0[2, i] * (landmarks[j, 2] - c0[2]))  # fmt: skip
+    return R_out, c_out, p_out
 
 
 def refine_poses(
@@ -565,20 +662,38 @@ def refine_poses(
     if not conf.rotation:
         return replace(sba, t=c)
     # back to the BA's gauge (world = camera 0): the refined frame 0 is no longer the identity
-    R0, c0 = R[0], c[0]
-    return replace(sba, R=np.einsum("ba,wbc->wac", R0, R), t=(c - c0) @ R0, landmarks=(landmarks - c0) @ R0)
+    R, c, landmarks = _to_first_camera(*(np.ascontiguousarray(a, np.float64) for a in (R, c, landmarks)))
+    return replace(sba, R=R, t=c, landmarks=landmarks)
 
 
 def path_roughness(centres: np.ndarray) -> float:
     """Mean squared deviation (m²) of a window's camera centres from their least-squares straight line."""
-    c = np.asarray(centres, np.float64)
+    return float(_path_roughness(np.ascontiguousarray(centres, np.float64)))
+
+
+@njit(cache=True, error_model="numpy")
+def _path_roughness(c):
+    """:func:`path_roughness` of (W, 3) centres (NaN for W < 3): residuals of the line over k − k̄."""
     W = len(c)
     if W < 3:
-        return float("nan")
-    k = np.arange(W, dtype=np.float64) - (W - 1) / 2.0
-    cc = c - c.mean(axis=0)
-    slope = k @ cc / float(k @ k)
-    return float(np.sum((cc - np.outer(k, slope)) ** 2) / (W - 2))
+        return np.nan
+    kk = 0.0
+    for k in range(W):
+        kk += (k - (W - 1) / 2.0) ** 2
+    total = 0.0
+    for a in range(3):
+        mean = 0.0
+        for k in range(W):
+            mean += c[k, a]
+        mean /= W
+        slope = 0.0
+        for k in range(W):
+            slope += (k - (W - 1) / 2.0) * (c[k, a] - mean)
+        slope /= kk
+        for k in range(W):
+            r = c[k, a] - mean - (k - (W - 1) / 2.0) * slope
+            total += r * r
+    return total / (W - 2)
 
 
 def fuse_centres(c_depth: np.ndarray, c_bearing: np.ndarray) -> np.ndarray:
@@ -589,8 +704,8 @@ def fuse_centres(c_depth: np.ndarray, c_bearing: np.ndarray) -> np.ndarray:
     SBA path (the SBA's centres are kept), a jittering depth scale a rough one (the bearings take over),
     and keypoint noise at low resolution a rough bearing path. c = c_d + α (c_b − c_d), α = r_d / (r_d + r_b).
     """
-    rd, rb = path_roughness(c_depth), path_roughness(c_bearing)
+    cd, cb = np.ascontiguousarray(c_depth, np.float64), np.ascontiguousarray(c_bearing, np.float64)
+    rd, rb = _path_roughness(cd), _path_roughness(cb)
     if not (np.isfinite(rd) and np.isfinite(rb)) or rd + rb <= 0:
-        return np.asarray(c_bearing, np.float64)
-    alpha = rd / (rd + rb)
-    return np.asarray(c_depth, np.float64) + alpha * (np.asarray(c_bearing) - np.asarray(c_depth))
+        return cb.copy()
+    return cd + rd / (rd + rb) * (cb - cd)
