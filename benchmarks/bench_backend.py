@@ -8,9 +8,9 @@ timed as its own stage. Prints the median (and 90th percentile) ms per stage and
 for each preset: the presets run in the same process on the same stream, interleaved frame by frame, so
 their ratio does not depend on the machine's speed of the day (nor on its drift during the run). Target
 (issue 9): ≤ 3 ms per frame median at 500 tracks, window 5, one core, on the machine where the
-paper-like back-end took 2.3 ms (≤ 1.3× `paper`). The kernels of the
-pose refinement and the expansion are compiled by numba on first use (cached); the first frames, which
-include that, are not measured.
+paper-like back-end took 2.3 ms (≤ 1.3× `paper`). The kernels of the pose refinement, the expansion
+and the obstacle rule are compiled by numba on first use (cached); the first frames, which include that,
+are not measured.
 
     python benchmarks/bench_backend.py [--tracks 500] [--window 5] [--frames 80]
         [--presets default paper] [--out DIR]

@@ -88,7 +88,7 @@ def test_neighbour_search_is_the_brute_force_one(seed):
     p = rng.uniform(-1, 1, (m, 2))
     if seed % 2:
         p = np.round(p, 1)
-    nb, member = _neighbours_within(p, k, radius)
+    nb, member = _neighbours_within(p, np.argsort(p[:, 0], kind="stable"), k, radius)
     d2 = ((p[:, None] - p[None]) ** 2).sum(-1)
     for i in range(m):
         near = np.flatnonzero(d2[i] <= radius**2)

@@ -158,6 +158,24 @@ def test_render_accuracy_tables_from_json(tmp_path):
     assert "| cfg A (`default`) | 28.0 % | 1 234 | 4.25 s vs 3.33 s |" in tum
 
 
+def test_render_backend_stages_as_shares_of_paper(tmp_path):
+    """Medians over the repeats, and each stage's share of `paper`'s median total (hand-worked)."""
+    stages = ("track_update_ms", "window_ms", "sba_ms", "refine_ms", "expansion_ms", "decision_ms")
+    rows = []
+    per_stage = {"default": [0.5, 0.1, 2.0, 1.0, 0.5, 1.0], "paper": [0.5, 0.1, 1.5, 0.0, 0.0, 0.4]}
+    for preset, ms in per_stage.items():
+        row = {"tracks": 500, "window": 5, "preset": preset, "threads": 1}
+        row.update({k: [v, 3 * v, v] for k, v in zip(stages, ms)})  # median = v
+        row["total_ms"] = [sum(ms)] * 3
+        rows.append(row)
+    results.write_results("bench_backend", rows, repeats=3, out_dir=tmp_path)
+    out = render.render_text("<!-- results:backend_stages -->\n<!-- /results:backend_stages -->\n",
+                             render.Results(tmp_path))  # fmt: skip
+    lines = out.splitlines()
+    assert "| SBA (+ movers) | 2.00 (0.80) | 1.50 (0.60) |" in lines  # paper's total: 2.5 ms
+    assert "| total | 5.10 (2.04) | 2.50 (1.00) |" in lines
+
+
 def test_render_errors(tmp_path):
     load = render.Results(tmp_path)
     with pytest.raises(SystemExit, match="bench_accuracy.json not found"):

@@ -176,7 +176,8 @@ def optical_expansion(
     k = min(conf.neighbours + 1, len(idx_now))
     p_now = now[:, idx_now]  # (2, m)
     radius = conf.radius_frac * image_width / f
-    nb, member = _neighbours_within(np.ascontiguousarray(p_now.T), k, radius)
+    pts = np.ascontiguousarray(p_now.T)
+    nb, member = _neighbours_within(pts, np.argsort(pts[:, 0], kind="stable"), k, radius)
     nb = idx_now[nb]  # (m, k) track indices, first = the track itself
     _drop_other_surfaces(nb, member, np.ascontiguousarray(depth_now_m, np.float64), conf.max_depth_ratio)
     eta, se, ok, n_last = _group_expansion(
@@ -192,18 +193,18 @@ def optical_expansion(
 
 
 @njit(cache=True)
-def _neighbours_within(p, k, radius):
+def _neighbours_within(p, order, k, radius):
     """The ``k`` nearest points of every point within ``radius`` (itself first), by a sweep along x.
 
     Args:
-        p: (m, 2) points; k: neighbours per point, itself included (k ≤ m); radius: search radius.
+        p: (m, 2) points; order: (m,) indices that sort them by x; k: neighbours per point, itself
+            included (k ≤ m); radius: search radius.
 
     Returns:
         (nb (m, k) indices sorted by distance, member (m, k) bool: a neighbour within the radius; slots
         without one hold index 0).
     """
     m = p.shape[0]
-    order = np.argsort(p[:, 0], kind="mergesort")
     xs = p[order, 0]
     nb = np.zeros((m, k), np.int64)
     member = np.zeros((m, k), np.bool_)

@@ -565,10 +565,16 @@ def group_obstacles(
     has_x = eta_expansion is not None and sigma_expansion is not None
     ex = np.ascontiguousarray(eta_expansion if has_x else np.zeros(M), np.float64)
     sx = np.ascontiguousarray(sigma_expansion if has_x else np.zeros(M), np.float64)
-    arrays = (np.ascontiguousarray(a, np.float64) for a in (position, eta, sigma, cpa))
+    position = np.ascontiguousarray(position, np.float64)
+    usable = candidate & np.isfinite(eta) & np.isfinite(sigma) & np.isfinite(position).all(axis=1)
+    idx = np.flatnonzero(usable)
+    p = position[idx]
+    # the link sweep's order along x and the fronts' order in depth (stable: ties keep the track order)
+    by_x, by_z = np.argsort(p[:, 0], kind="stable"), np.argsort(p[:, 2], kind="stable")
+    arrays = (np.ascontiguousarray(a, np.float64) for a in (eta, sigma, cpa))
     label, inv, sig, count, ocpa, front_track, z, best = _group_obstacles(
-        *arrays, np.ascontiguousarray(candidate, np.bool_), float(alarm_ttc_s), float(conf.link_m),
-        float(conf.link_rel), float(conf.front_quantile), int(conf.min_front), float(conf.depth_common),
+        M, idx, p, by_x, by_z, *arrays, float(alarm_ttc_s), float(conf.link_m), float(conf.link_rel),
+        float(conf.front_quantile), int(conf.min_front), float(conf.depth_common),
         float(conf.expansion_common), float(conf.robust_k), int(conf.min_tracks), has_x, ex, sx,
     )  # fmt: skip
     with np.errstate(divide="ignore"):
@@ -578,51 +584,33 @@ def group_obstacles(
 
 
 @njit(cache=True, error_model="numpy")
-def _group_obstacles(position, eta, sigma, cpa, candidate, alarm_ttc_s, link_m, link_rel, front_quantile,
+def _group_obstacles(M, idx, p, by_x, by_z, eta, sigma, cpa, alarm_ttc_s, link_m, link_rel, front_quantile,
                      min_front, depth_common, expansion_common, robust_k, min_tracks, has_x, eta_x, sigma_x):
-    """:func:`group_obstacles` up to P(TTC < T): (label (M,), η (O,), σ (O,), members (O,), front CPA (O, 3),
+    """:func:`group_obstacles` up to P(TTC < T) on the usable tracks ``idx`` (positions ``p``, sorted along
+    x by ``by_x`` and in depth by ``by_z``): (label (M,), η (O,), σ (O,), members (O,), front CPA (O, 3),
     front track (O,), z = (η − 1/T) / σ (O,), best obstacle or −1)."""
-    M = len(position)
     label = np.full(M, -1, np.int64)
-    idx = np.empty(M, np.int64)
-    n = 0
-    for i in range(M):
-        if (candidate[i] and np.isfinite(eta[i]) and np.isfinite(sigma[i]) and np.isfinite(position[i, 0])
-                and np.isfinite(position[i, 1]) and np.isfinite(position[i, 2])):  # fmt: skip
-            idx[n] = i
-            n += 1
-    idx = idx[:n]
+    n = len(idx)
     if n == 0:
         e, none = np.zeros(0), np.zeros(0, np.int64)
         return label, e, e.copy(), none, np.zeros((0, 3)), none.copy(), e.copy(), -1
-    p = np.empty((n, 3))
-    for a in range(n):
-        p[a] = position[idx[a]]
     reach = link_m + link_rel * p[:, 2].max()  # no pair links farther apart (link_components)
-    comp = _link_sweep(p, np.argsort(p[:, 0], kind="mergesort"), link_m, link_rel, reach)
+    comp = _link_sweep(p, by_x, link_m, link_rel, reach)
     n_obs = comp.max() + 1
     count = np.zeros(n_obs, np.int64)
     for a in range(n):
         label[idx[a]] = comp[a]
         count[comp[a]] += 1
-    # the front of each obstacle: its nearest max(⌈q·n⌉, min_front) members (all when fewer); ties of
-    # depth keep the members' order
+    # the front of each obstacle: its nearest max(⌈q·n⌉, min_front) members (all when fewer); walking the
+    # tracks in depth order ranks them within their obstacle (ties of depth keep the track order)
     front = np.zeros(n, np.bool_)
-    members = np.empty(n, np.int64)
-    for g in range(n_obs):
-        k = 0
-        for a in range(n):
-            if comp[a] == g:
-                members[k] = a
-                k += 1
-        zs = np.empty(k)
-        for r in range(k):
-            zs[r] = p[members[r], 2]
-        by_depth = np.argsort(zs, kind="mergesort")
-        n_front = max(np.ceil(front_quantile * k), float(min(min_front, k)))
-        for r in range(k):
-            if r < n_front:
-                front[members[by_depth[r]]] = True
+    seen = np.zeros(n_obs, np.int64)
+    for r in range(n):
+        a = by_z[r]
+        g = comp[a]
+        if seen[g] < max(np.ceil(front_quantile * count[g]), float(min(min_front, count[g]))):
+            front[a] = True
+        seen[g] += 1
     n_f = 0
     for a in range(n):
         n_f += front[a]
