@@ -569,13 +569,13 @@ def group_obstacles(
     usable = candidate & np.isfinite(eta) & np.isfinite(sigma) & np.isfinite(position).all(axis=1)
     idx = np.flatnonzero(usable)
     p = position[idx]
-    # the link sweep's order along x and the fronts' order in depth (stable: ties keep the track order)
-    by_x, by_z = np.argsort(p[:, 0], kind="stable"), np.argsort(p[:, 2], kind="stable")
+    n_obs, comp = link_components(p, conf.link_m, conf.link_rel)
+    by_z = np.argsort(p[:, 2], kind="stable")  # the fronts' order in depth (ties keep the track order)
     arrays = (np.ascontiguousarray(a, np.float64) for a in (eta, sigma, cpa))
     label, inv, sig, count, ocpa, front_track, z, best = _group_obstacles(
-        M, idx, p, by_x, by_z, *arrays, float(alarm_ttc_s), float(conf.link_m), float(conf.link_rel),
-        float(conf.front_quantile), int(conf.min_front), float(conf.depth_common),
-        float(conf.expansion_common), float(conf.robust_k), int(conf.min_tracks), has_x, ex, sx,
+        M, idx, comp, n_obs, by_z, *arrays, float(alarm_ttc_s), float(conf.front_quantile),
+        int(conf.min_front), float(conf.depth_common), float(conf.expansion_common), float(conf.robust_k),
+        int(conf.min_tracks), has_x, ex, sx,
     )  # fmt: skip
     with np.errstate(divide="ignore"):
         ttc = np.where(inv > 0, 1.0 / inv, np.inf)
@@ -584,19 +584,16 @@ def group_obstacles(
 
 
 @njit(cache=True, error_model="numpy")
-def _group_obstacles(M, idx, p, by_x, by_z, eta, sigma, cpa, alarm_ttc_s, link_m, link_rel, front_quantile,
-                     min_front, depth_common, expansion_common, robust_k, min_tracks, has_x, eta_x, sigma_x):
-    """:func:`group_obstacles` up to P(TTC < T) on the usable tracks ``idx`` (positions ``p``, sorted along
-    x by ``by_x`` and in depth by ``by_z``): (label (M,), η (O,), σ (O,), members (O,), front CPA (O, 3),
-    front track (O,), z = (η − 1/T) / σ (O,), best obstacle or −1)."""
+def _group_obstacles(M, idx, comp, n_obs, by_z, eta, sigma, cpa, alarm_ttc_s, front_quantile, min_front,
+                     depth_common, expansion_common, robust_k, min_tracks, has_x, eta_x, sigma_x):
+    """:func:`group_obstacles` up to P(TTC < T) on the usable tracks ``idx``, linked into ``n_obs``
+    obstacles ``comp`` and sorted in depth by ``by_z``: (label (M,), η (O,), σ (O,), members (O,), front
+    CPA (O, 3), front track (O,), z = (η − 1/T) / σ (O,), best obstacle or −1)."""
     label = np.full(M, -1, np.int64)
     n = len(idx)
     if n == 0:
         e, none = np.zeros(0), np.zeros(0, np.int64)
         return label, e, e.copy(), none, np.zeros((0, 3)), none.copy(), e.copy(), -1
-    reach = link_m + link_rel * p[:, 2].max()  # no pair links farther apart (link_components)
-    comp = _link_sweep(p, by_x, link_m, link_rel, reach)
-    n_obs = comp.max() + 1
     count = np.zeros(n_obs, np.int64)
     for a in range(n):
         label[idx[a]] = comp[a]
