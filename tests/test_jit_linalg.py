@@ -6,7 +6,15 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from ttclab.jit_linalg import cholesky_solve, eig_extremes, rodrigues, rotation_log, well_conditioned
+from ttclab.jit_linalg import (
+    cholesky_solve,
+    eig_extremes,
+    rodrigues,
+    rotation_log,
+    svd3,
+    sym_eig,
+    well_conditioned,
+)
 
 
 @pytest.mark.parametrize("n", [3, 6])
@@ -53,3 +61,42 @@ def test_rotation_log_matches_scipy(angle):
             err = min(err, np.abs(got + want).max())
         assert err <= 1e-8, (angle, got, want)
         np.testing.assert_allclose(rodrigues(*got), R, atol=1e-8)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 15, 16])
+def test_sym_eig_matches_lapack(n):
+    """Generic, PSD with a null space (as the certificate matrix Z), repeated eigenvalues, diagonal, zero."""
+    rng = np.random.default_rng(n)
+    mats = [np.zeros((n, n))]
+    for i in range(60):
+        B = rng.normal(size=(n, n))
+        A = (B + B.T) * 10.0 ** rng.uniform(-5, 5)
+        if i % 4 == 1:
+            X = rng.normal(size=(n, max(1, n - 3)))
+            A = X @ X.T
+        elif i % 4 == 2:
+            A = np.diag(rng.integers(0, 3, n).astype(float))
+        elif i % 4 == 3:
+            Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+            A = Q @ np.diag(np.repeat([1.0, 2.0], n)[:n]) @ Q.T
+        mats.append(A)
+    for A in mats:
+        w, V = sym_eig(A)
+        scale = max(np.abs(A).max(), 1e-300)
+        np.testing.assert_allclose(w, np.linalg.eigvalsh(A), atol=1e-13 * scale)
+        assert np.all(np.diff(w) >= 0)
+        np.testing.assert_allclose(V.T @ V, np.eye(n), atol=1e-13)
+        np.testing.assert_allclose(V @ np.diag(w) @ V.T, A, atol=1e-13 * scale)
+
+
+@pytest.mark.parametrize("rank", [3, 2, 1, 0])
+def test_svd3_matches_lapack(rank):
+    rng = np.random.default_rng(rank)
+    for _ in range(100):
+        A = rng.normal(size=(3, rank)) @ rng.normal(size=(rank, 3)) * 10.0 ** rng.uniform(-3, 3)
+        U, S, Vt = svd3(A)
+        scale = max(np.abs(A).max(), 1e-300)
+        np.testing.assert_allclose(S, np.linalg.svd(A, compute_uv=False), atol=1e-14 * scale)
+        np.testing.assert_allclose(U.T @ U, np.eye(3), atol=1e-13)
+        np.testing.assert_allclose(Vt @ Vt.T, np.eye(3), atol=1e-13)
+        np.testing.assert_allclose(U @ np.diag(S) @ Vt, A, atol=1e-14 * scale)

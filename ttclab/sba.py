@@ -65,6 +65,16 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
+from ttclab.sba_kernel import (
+    DISCONNECTED,
+    degeneracy_code,
+    finite_mask,
+    frame_major,
+    landmarks,
+    solve_rank3,
+    solve_robust_rank3,
+)
+
 __all__ = [
     "Certificate",
     "SBAConfig",
@@ -236,8 +246,7 @@ def _check_inputs(points_cam: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray,
     mask = np.asarray(mask, dtype=bool)
     if mask.shape != points_cam.shape[:2]:
         raise ValueError(f"solve_window: mask shape {mask.shape} != points_cam shape {points_cam.shape[:2]}")
-    mask = mask & np.all(np.isfinite(points_cam), axis=-1)
-    return points_cam, mask
+    return points_cam, finite_mask(points_cam, mask)
 
 
 @dataclass
@@ -597,12 +606,7 @@ def _recover_translations(red: _Reduced, qT: np.ndarray, wT: np.ndarray, s, R):
 
 def _landmarks(qT: np.ndarray, wT: np.ndarray, s, R, t) -> tuple[np.ndarray, np.ndarray]:
     """Optimal landmarks for given poses (weighted means of s_k R_k q + t_k) and squared residuals (N, M)."""
-    x = s[:, None, None] * (qT @ R.transpose(0, 2, 1)) + t[:, None, :]  # (N, M, 3) world points
-    D = wT.sum(axis=0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        p = np.sum(wT[..., None] * x, axis=0) / D[:, None]
-    e = x - p[None]
-    return p, np.sum(e * e, axis=-1)
+    return landmarks(*(np.ascontiguousarray(a, dtype=np.float64) for a in (qT, wT, s, R, t)))[:2]
 
 
 def _degenerate_reason(qT: np.ndarray, wT: np.ndarray, conf: SBAConfig) -> str | None:
@@ -631,7 +635,36 @@ def _degenerate_reason(qT: np.ndarray, wT: np.ndarray, conf: SBAConfig) -> str |
 def _solve_once(
     qT: np.ndarray, wT: np.ndarray, conf: SBAConfig, Y0: np.ndarray | None
 ) -> tuple[dict | None, str | None]:
-    """One certified solve on the given tracks (frame-major, all valid, each seen in ≥ 2 frames)."""
+    """One certified solve on the given tracks (frame-major, all valid, each seen in ≥ 2 frames): the
+    compiled rank-3 path (:mod:`ttclab.sba_kernel`), or the Python solver where rank 3 is not certified."""
+    N, M, _ = qT.shape
+    qc, wc = np.ascontiguousarray(qT), np.ascontiguousarray(wT)
+    if degeneracy_code(qc, wc, conf.min_tracks, conf.degenerate_tol):
+        return None, _degenerate_reason(qT, wT, conf)
+    warm = Y0 is not None
+    status, certified, s, R, t, Y3, iters, lmin, gap, f, qscale = solve_rank3(
+        qc, wc, np.ascontiguousarray(Y0) if warm else np.zeros((3 * N, 3)), warm, conf.scale_prior_lambda,
+        conf.grad_tol, conf.max_iterations, conf.certificate_tol, conf.gap_tol, conf.degenerate_tol,
+    )  # fmt: skip
+    if status == DISCONNECTED:
+        return None, "camera–landmark graph of the window is disconnected"
+    if not certified and conf.max_rank > 3:
+        # the staircase, on the caller's arrays: at extreme noise its path depends on round-off, and so on
+        # the memory layout that BLAS sees
+        return _solve_once_reference(qT, wT, conf, Y0)
+    eps_f = 1e-12 * qscale * 3 * N
+    cert = Certificate(
+        lambda_min=lmin, lambda_min_rel=lmin / qscale, duality_gap=gap,
+        duality_gap_rel=abs(gap) / max(abs(f), eps_f), certified=bool(certified),
+        sdp_bound=f if certified else float("nan"), suboptimality=0.0 if certified else float("nan"),
+    )  # fmt: skip
+    return dict(s=s, R=R, t=t, cert=cert, rank=3, iters=int(iters), Y=Y3), None
+
+
+def _solve_once_reference(
+    qT: np.ndarray, wT: np.ndarray, conf: SBAConfig, Y0: np.ndarray | None
+) -> tuple[dict | None, str | None]:
+    """One certified solve in Python, the Riemannian staircase included (the reference of the kernel)."""
     N, M, _ = qT.shape
     reason = _degenerate_reason(qT, wT, conf)
     if reason:
@@ -738,10 +771,9 @@ def solve_window(
     if not np.all(np.isfinite(w_all)) or np.any(w_all < 0):
         return _no_estimate(W, M, "non-finite or negative observation weights (zero depth?)")
     usable = (w_all > 0).sum(axis=1) >= 2
-    qT = np.ascontiguousarray(np.where(mask[..., None], points_cam, 0.0).transpose(1, 0, 2))  # (W, M, 3)
-    wT = np.ascontiguousarray(w_all.T)
+    # frame-major (W, M, 3) points and (W, M) weights
+    qT, wT = frame_major(np.ascontiguousarray(points_cam), mask, np.ascontiguousarray(w_all))
     nobs = (wT > 0).sum(axis=0)
-    inl = usable.copy()
     Y0 = None
     if init is not None:
         s0, R0 = np.asarray(init[0], np.float64), np.asarray(init[1], np.float64)
@@ -749,20 +781,63 @@ def solve_window(
             raise ValueError(
                 f"solve_window: init must be (s (W,), R (W, 3, 3)) with W = {W}, got {s0.shape}, {R0.shape}"
             )
-        Y0 = (s0[:, None, None] * R0).transpose(0, 2, 1).reshape(3 * W, 3)
+        Y0 = np.ascontiguousarray((s0[:, None, None] * R0).transpose(0, 2, 1).reshape(3 * W, 3))
+    if W >= 2:
+        fast = _solve_compiled(qT, wT, usable, nobs, Y0, conf)
+        if fast is not None:
+            return fast
+    return _robust_loop(qT, wT, usable, nobs, Y0, conf, _solve_once)
+
+
+def _solve_compiled(qT, wT, usable, nobs, Y0, conf: SBAConfig) -> SBAResult | None:
+    """The robust loop in compiled code (:func:`ttclab.sba_kernel.solve_robust_rank3`) when every solve is
+    certified at rank 3; None where the Python loop must decide (no estimate, or the staircase)."""
+    W, M = wT.shape
+    warm = Y0 is not None
+    (status, s, R, t, p, inl, certified, lmin, gap, f, qscale, iters, rounds, n_hist, cost_hist,
+     cert_hist) = solve_robust_rank3(
+        qT, wT, usable, nobs, Y0 if warm else np.zeros((3 * W, 3)), warm, conf.scale_prior_lambda,
+        conf.grad_tol, conf.max_iterations, conf.certificate_tol, conf.gap_tol, conf.degenerate_tol,
+        conf.min_tracks, conf.robust_max_rounds, conf.outlier_threshold, conf.outlier_median_factor,
+        conf.max_drop_fraction,
+    )  # fmt: skip
+    if status != 0:
+        return None
+    eps_f = 1e-12 * qscale * 3 * W
+    cert = Certificate(
+        lambda_min=lmin, lambda_min_rel=lmin / qscale, duality_gap=gap,
+        duality_gap_rel=abs(gap) / max(abs(f), eps_f), certified=bool(certified), sdp_bound=f,
+        suboptimality=0.0,
+    )  # fmt: skip
+    # the last round is unset where dropping made it degenerate
+    history = [
+        dict(round=r, n_tracks=int(n_hist[r]), cost=float(cost_hist[r]), certified=bool(cert_hist[r]))
+        for r in range(rounds + 1 if n_hist[rounds] else rounds)
+    ]
+    return SBAResult(
+        s=s, R=R, t=t, landmarks=p, cost=history[-1]["cost"], certificate=cert, rank=3,
+        inliers=inl, outliers=np.flatnonzero(usable & ~inl), reason=None,
+        iterations=int(iters), rounds=int(rounds), method="certified", history=history,
+    )  # fmt: skip
+
+
+def _robust_loop(qT, wT, usable, nobs, Y0, conf: SBAConfig, solve_once) -> SBAResult:
+    """The robust outer loop in Python around ``solve_once`` (the general path; the kernel's reference)."""
+    W, M = wT.shape
+    inl = usable.copy()
     sol, sol_inl, rounds, iters = None, None, 0, 0
     history = []
     while True:
         idx = np.flatnonzero(inl)
-        new, reason = _solve_once(qT[:, idx], wT[:, idx], conf, Y0)
+        new, reason = solve_once(qT[:, idx], wT[:, idx], conf, Y0)
         if new is None:
             if sol is None:
                 return _no_estimate(W, M, reason)
             break  # dropping made the window degenerate: keep the previous solution and its inliers
         # landmarks and residuals of every usable track under these poses (rejected tracks may come back)
-        p, res_sq = _landmarks(qT, wT, new["s"], new["R"], new["t"])
+        p, _, wres = landmarks(qT, wT, new["s"], new["R"], new["t"])
         new["p"] = p
-        new["cost"] = float(np.sum(wT[:, idx] * res_sq[:, idx])) + conf.scale_prior_lambda * float(
+        new["cost"] = float(np.sum(wres[idx])) + conf.scale_prior_lambda * float(
             np.sum((new["s"][1:] ** 2 - 1.0) ** 2)
         )
         sol, sol_inl = new, inl.copy()
@@ -772,7 +847,7 @@ def solve_window(
         )
         if rounds >= conf.robust_max_rounds:
             break
-        rms = np.sqrt(np.sum(wT * res_sq, axis=0) / np.maximum(nobs, 1))
+        rms = np.sqrt(wres / np.maximum(nobs, 1))
         thr = max(conf.outlier_threshold, conf.outlier_median_factor * float(np.median(rms[inl])))
         new_inl = usable & (rms <= thr)
         dropped = np.flatnonzero(inl & ~new_inl)
