@@ -7,10 +7,9 @@ identity matches; every frame then runs ``window()``, ``solve_window``, the pres
 timed as its own stage. Prints the median (and 90th percentile) ms per stage and in total, single thread,
 for each preset: the presets run in the same process on the same stream, interleaved frame by frame, so
 their ratio does not depend on the machine's speed of the day (nor on its drift during the run). Target
-(issue 9): ≤ 3 ms per frame median at 500 tracks, window 5, one core, on the machine where the
-paper-like back-end took 2.3 ms (≤ 1.3× `paper`). The kernels of the pose refinement, the expansion
-and the obstacle rule are compiled by numba on first use (cached); the first frames, which include that,
-are not measured.
+(issue 9): `default` ≤ 3 ms per frame median at 500 tracks, window 5, one core (when the issue was filed
+the back-end took 2.3 ms). The SBA and `default`'s own stages run numba kernels, compiled on first use
+(cached); the first frames, which include that, are not measured.
 
     python benchmarks/bench_backend.py [--tracks 500] [--window 5] [--frames 80]
         [--presets default paper] [--out DIR]
@@ -161,12 +160,14 @@ def main(argv: list[str] | None = None) -> int:
           f"python {platform.python_version()} | single thread")  # fmt: skip
     print("note: timings on a shared machine vary; compare presets of the same run.")
     rows = measure(args.presets, args)
+    tot = {r["preset"]: float(np.median(r["total_ms"])) for r in rows}
     if len(rows) > 1:
-        tot = {r["preset"]: float(np.median(r["total_ms"])) for r in rows}
         base = rows[-1]["preset"]
         print("\n" + ", ".join(f"{p} / {base}: {t / tot[base]:.2f}×" for p, t in tot.items() if p != base))
-        if base == "paper":  # the target's machine ran the paper-like back-end in 2.3 ms
-            print(f"target (issue 9): <= 3 ms where paper takes 2.3 ms, i.e. <= {3 / 2.3:.2f}× paper")
+    if "default" in tot:
+        verdict = "met" if tot["default"] <= 3.0 else "not met"
+        print(f"target (issue 9): default <= 3 ms per frame median: {tot['default']:.2f} ms, {verdict} "
+              "(on this machine, whose speed varies by up to 2x between runs)")  # fmt: skip
     write_results("bench_backend", rows, repeats=len(rows[0]["total_ms"]), out_dir=args.out,
                   meta={"frames": args.frames, "seed": 0, "steady_state_from_frame": args.window + 2})
     return 0

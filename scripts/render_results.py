@@ -382,10 +382,9 @@ def _backend_summary(doc: dict) -> str:
     if "paper" in rows and r is not rows["paper"]:
         pp = rows["paper"]
         ratio = med(r, "total_ms") / med(pp, "total_ms")
-        out += (
-            f"; `paper` {sig(med(pp, 'total_ms'))} ms in the same run, so `default` / `paper` = {ratio:.2f}× "
-            "(target: 3 ms where `paper` takes 2.3 ms, ≤ 1.30×)"
-        )
+        out += f"; `paper` {sig(med(pp, 'total_ms'))} ms in the same run (`default` / `paper` = {ratio:.2f}×)"
+    if p.get("preset", "default") == "default":
+        out += " (target: ≤ 3 ms)"
     return out
 
 

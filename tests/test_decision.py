@@ -391,3 +391,63 @@ def test_hybrid_one_pass_without_an_estimate_in_one_lifting():
     all_in = dataclasses.replace(sba, inliers=np.ones_like(sba.inliers))
     none = hybrid_ttc_for_window(broken, dataclasses.replace(conf, min_samples=3), all_in)
     assert not none.has_estimate and none.reason == "no track with a velocity estimate"
+
+
+def test_per_track_kernel_matches_the_geometry_functions():
+    """The compiled per-track pass against the public numpy functions it stands for (line fit, CPA, TTC with
+    the closing-speed bound) and the status rules: missing current samples, too few samples, no time
+    spread, NaN samples, static, receding, far-CPA and beyond-cap tracks."""
+    from ttclab.decision import _per_track_kernel
+    from ttclab.geometry import (
+        closest_point_of_approach,
+        least_squares_velocity,
+        time_to_collision,
+        velocity_standard_error,
+    )
+
+    rng = np.random.default_rng(11)
+    M, W = 400, 5
+    t = np.array([-0.16, -0.12, -0.08, -0.04, 0.0])
+    p0 = np.stack([rng.uniform(-6, 6, M), rng.uniform(-1, 1, M), rng.uniform(0.5, 25, M)], 1)
+    vel = np.stack([rng.normal(0, 0.5, M), rng.normal(0, 0.1, M), rng.normal(-1.0, 1.0, M)], 1)
+    vel[:40] = 0.0  # static
+    r = p0[:, None] + vel[:, None] * t[None, :, None] + rng.normal(0, 0.01, (M, W, 3))
+    mask = rng.random((M, W)) > 0.2
+    mask[40:60, -1] = False  # not seen now: the line's value now
+    mask[60:70, :3] = False  # 2 samples or fewer
+    r[~mask & (rng.random((M, W)) < 0.5)] = np.nan
+    r[70, 1] = np.nan  # a NaN sample that is used: no velocity
+    mask[70, 1] = True
+    usable = rng.random(M) > 0.1
+    mask &= usable[:, None]
+    for k, min_samples in ((0.0, 3), (2.0, 3), (1.0, 2)):
+        status = np.full(M, 4, np.int8)
+        out = _per_track_kernel(t, r, mask, status, usable, min_samples, k, 0.05, 3.0, 10.0)
+        v, se, r_now, cpa, ttc, novel = out
+        # the reference: the numpy functions and the rules as written out
+        v_ref = least_squares_velocity(t, r, mask)
+        v_ref[mask.sum(axis=1) < min_samples] = np.nan
+        se_ref = velocity_standard_error(t, r, v_ref, mask)
+        r_ref = np.where(mask[:, -1:], r[:, -1], np.nan)
+        miss = ~mask[:, -1] & (mask.sum(axis=1) >= min_samples)
+        for m in np.flatnonzero(miss):
+            r_ref[m] = r[m, mask[m]].mean(axis=0) - v_ref[m] * t[mask[m]].mean()
+        novel_ref = ~np.isfinite(v_ref).all(axis=1) | ~np.isfinite(r_ref).all(axis=1)
+        cpa_ref, _ = closest_point_of_approach(r_ref, v_ref)
+        v_conf = v_ref.copy()
+        v_conf[:, 2] += k * np.nan_to_num(se_ref[:, 2], nan=0.0)
+        ttc_ref = time_to_collision(r_ref, v_conf)
+        ttc_ref[-v_ref[:, 2] < 0.05] = np.inf
+        for got, want in ((v, v_ref), (se, se_ref), (r_now, r_ref), (cpa, cpa_ref), (ttc, ttc_ref)):
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
+        assert np.array_equal(novel, novel_ref)
+        far = np.linalg.norm(cpa_ref, axis=1) > 3.0
+        want = np.full(M, 4, np.int8)
+        u = usable & ~novel_ref
+        want[usable & novel_ref] = Status.TOO_SHORT
+        want[u & (far | (r_ref[:, 2] > 10.0))] = Status.NO_RISK
+        u &= ~(far | (r_ref[:, 2] > 10.0))
+        want[u & ~np.isfinite(ttc_ref)] = Status.RECEDING
+        want[u & np.isfinite(ttc_ref)] = Status.TTC_VALID
+        assert np.array_equal(status, want)
+        assert {Status.TOO_SHORT, Status.NO_RISK, Status.RECEDING, Status.TTC_VALID} <= set(status.tolist())

@@ -78,17 +78,23 @@ def test_derotate_observations_convention():
     np.testing.assert_allclose(x[0, 1], [0.15, 0.05], atol=1e-12)
 
 
-@pytest.mark.parametrize("seed", range(6))
+@pytest.mark.parametrize("seed", range(12))
 def test_neighbour_search_is_the_brute_force_one(seed):
-    """The sweep's groups against all pairwise distances: the k nearest within the radius, nearest first,
-    the point itself leading (rounded coordinates make duplicates and equal distances)."""
+    """The grid search's groups against all pairwise distances: the k nearest within the radius, nearest
+    first, the point itself leading (rounded coordinates make duplicates and equal distances; clusters and
+    a lone far point make cells of very different occupancy; one point, or all points at one place)."""
     rng = np.random.default_rng(seed)
     m, k, radius = int(rng.integers(1, 300)), int(rng.integers(2, 12)), float(rng.uniform(0.02, 1.0))
     k = min(k, m)
     p = rng.uniform(-1, 1, (m, 2))
     if seed % 2:
         p = np.round(p, 1)
-    nb, member = _neighbours_within(p, np.argsort(p[:, 0], kind="stable"), k, radius)
+    if seed % 3 == 2:  # a dense cluster, a sparse field and one far point
+        p[: m // 2] = rng.normal(0.3, 0.01, (m // 2, 2))
+        p[-1] = (9.0, -7.0)
+    if seed == 4:
+        p[:] = 0.25
+    nb, member = _neighbours_within(p, k, radius)
     d2 = ((p[:, None] - p[None]) ** 2).sum(-1)
     for i in range(m):
         near = np.flatnonzero(d2[i] <= radius**2)

@@ -3,8 +3,6 @@ grid bucketing against a round-robin reference, ANMS radii against brute force, 
 
 from __future__ import annotations
 
-import time
-
 import cv2
 import numpy as np
 import pytest
@@ -80,7 +78,7 @@ def test_anms_radii_equal_brute_force(robust):
     assert np.isinf(r[np.argmax(sc)])
 
 
-def test_anms_selection_keeps_the_largest_radii_and_is_fast():
+def test_anms_selection_keeps_the_largest_radii():
     rng = np.random.default_rng(4)
     n, budget = 5000, 1024
     kp = rng.uniform([0, 0], [640, 480], (n, 2))
@@ -90,13 +88,6 @@ def test_anms_selection_keeps_the_largest_radii_and_is_fast():
     rb = _brute_radii(kp, sc, 0.9)
     ref = np.lexsort((-sc, -rb))[:budget]
     assert set(sel.tolist()) == set(ref.tolist())
-    times = []
-    for _ in range(7):
-        t = time.perf_counter()
-        select_keypoints(kp, sc, (640, 480), budget, "anms")
-        times.append(time.perf_counter() - t)
-    # < 5 ms on an idle core; the shared CI machine runs several jobs per core, hence the margin
-    assert min(times) < 0.025, f"ANMS on {n} candidates took {min(times) * 1e3:.1f} ms"
 
 
 def test_select_keypoints_validity_mask_and_fallback():

@@ -191,19 +191,24 @@ def test_velocity_standard_error_matches_linregress():
 
 @pytest.mark.parametrize("n", [2, 3, 5, 8, 11])
 def test_least_squares_fit_is_velocity_and_standard_error(n):
-    """One pass gives the bits of least_squares_velocity and velocity_standard_error (any window length)."""
+    """The compiled one-pass fit gives least_squares_velocity and velocity_standard_error (any window length,
+    missing samples, NaN at masked samples, tracks with too few samples or no time spread)."""
     from ttclab.geometry import least_squares_fit, velocity_standard_error
 
     rng = np.random.default_rng(n)
     t = np.sort(rng.uniform(-0.5, 0.0, n))
     r = rng.normal(0, 3, (50, n, 3))
-    r[0] = -0.0  # signed zeros are summed as numpy sums them
+    r[0] = -0.0
     mask = rng.random((50, n)) > 0.3
+    r[~mask & (rng.random((50, n)) > 0.5)] = np.nan  # masked samples are ignored, NaN or not
     v, se = least_squares_fit(t, r, mask, min_samples=3)
     v_ref = least_squares_velocity(t, r, mask)
     v_ref[mask.sum(axis=1) < 3] = np.nan
-    assert v.tobytes() == v_ref.tobytes()
-    assert se.tobytes() == velocity_standard_error(t, r, v_ref, mask).tobytes()
+    np.testing.assert_allclose(v, v_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(se, velocity_standard_error(t, r, v_ref, mask), rtol=1e-12, atol=1e-12)
+    assert np.array_equal(np.isnan(v), np.isnan(v_ref))
+    t_flat = np.zeros(n)  # no time spread: no velocity
+    assert np.isnan(least_squares_fit(t_flat, r, mask)[0]).all()
     from ttclab.geometry import _sum_samples
 
     assert _sum_samples(r).tobytes() == r.sum(axis=1).tobytes()  # numpy's own order, zeros' signs too

@@ -30,16 +30,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from numba import njit
 
 from ttclab.expansion import ExpansionConfig, ExpansionResult
 from ttclab.geometry import (
     GeometryConfig,
+    _ls_fit_kernel,
     closest_point_of_approach,
     landmark_trajectories,
-    least_squares_fit,
     motion_primitive,
     relative_trajectories,
-    time_to_collision,
 )
 from ttclab.obstacles import (
     ObstacleConfig,
@@ -321,20 +321,101 @@ def _trajectories(window: TrackWindow, sba: SBAResult, lifting: str, frame: str)
     return landmark_trajectories(sba.landmarks, sba.s, sba.R, sba.t, ref=-1 if frame == "current" else None)
 
 
-def _track_motion(
-    t_s: np.ndarray, r: np.ndarray, mask: np.ndarray, min_samples: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Least-squares velocity (M, 3), its standard error (M, 3) and the current position (M, 3) per track
-    (NaN velocity with fewer than ``min_samples`` samples)."""
-    v, se = least_squares_fit(t_s, r, mask, min_samples)  # masked samples are ignored (NaN or not)
-    r_now = np.where(mask[:, -1:], r[:, -1], np.nan)
-    # the track's current sample is always valid for an eligible track; a fit value otherwise
-    missing_now = ~mask[:, -1] & (mask.sum(axis=1) >= min_samples)
-    if missing_now.any():
-        t_mean = np.array([t_s[m].mean() if m.any() else np.nan for m in mask[missing_now]])
-        r_mean = np.nanmean(np.where(mask[missing_now][..., None], r[missing_now], np.nan), axis=1)
-        r_now[missing_now] = r_mean + v[missing_now] * (0.0 - t_mean)[:, None]
-    return v, se, r_now
+@njit(cache=True)
+def _seen_finite(mask, r):
+    """(M,) every sample a track has (``mask`` (M, W)) is finite in ``r`` (M, W, 3)."""
+    M, W = mask.shape
+    out = np.ones(M, np.bool_)
+    for m in range(M):
+        for k in range(W):
+            finite = np.isfinite(r[m, k, 0]) and np.isfinite(r[m, k, 1]) and np.isfinite(r[m, k, 2])
+            if mask[m, k] and not finite:
+                out[m] = False
+                break
+    return out
+
+
+# statuses as plain integers for the compiled kernel
+_TOO_SHORT, _NO_RISK = int(Status.TOO_SHORT), int(Status.NO_RISK)
+_RECEDING, _TTC_VALID = int(Status.RECEDING), int(Status.TTC_VALID)
+
+
+@njit(cache=True, error_model="numpy")
+def _per_track_kernel(t_s, r, mask, status, usable, min_samples, confidence_k, min_closing_mps, cpa_max_m,
+                      depth_cap_m):  # fmt: skip
+    """The per-track part of :func:`_track_decisions` in one pass per track.
+
+    Velocity and standard error from the least-squares line (``ttclab.geometry.least_squares_fit``); the
+    current position (the current sample, or the line's value now when the track was not seen now); CPA
+    and TTC (``closest_point_of_approach``, ``time_to_collision`` with the closing-speed bound v_z + k·se_z);
+    then the statuses TOO_SHORT, NO_RISK, RECEDING and TTC_VALID of the ``usable`` tracks, in that order.
+
+    Args:
+        t_s: (W,) times; r: (M, W, 3) trajectories; mask: (M, W) samples; status: (M,) int8, updated in
+            place; usable: (M,) tracks that get a status here.
+
+    Returns:
+        v, se, r_now, cpa (M, 3); ttc (M,) (∞ not approaching, NaN without a velocity); novel (M,) no
+        velocity or position.
+    """
+    M, W = mask.shape
+    v, se = _ls_fit_kernel(t_s, r, mask, min_samples)
+    r_now = np.full((M, 3), np.nan)
+    cpa = np.empty((M, 3))
+    ttc = np.empty(M)
+    novel = np.empty(M, np.bool_)
+    for m in range(M):
+        if mask[m, W - 1]:
+            for c in range(3):
+                r_now[m, c] = r[m, W - 1, c]
+        else:
+            n = 0
+            tm = 0.0
+            rm = np.zeros(3)
+            for k in range(W):
+                if mask[m, k]:
+                    n += 1
+                    tm += t_s[k]
+                    for c in range(3):
+                        rm[c] += r[m, k, c]
+            if n >= min_samples and n > 0:  # the line's value now (t = 0)
+                for c in range(3):
+                    r_now[m, c] = rm[c] / n + v[m, c] * (0.0 - tm / n)
+        finite = True
+        for c in range(3):
+            finite = finite and np.isfinite(v[m, c]) and np.isfinite(r_now[m, c])
+        novel[m] = not finite
+        vv = v[m, 0] * v[m, 0] + v[m, 1] * v[m, 1] + v[m, 2] * v[m, 2]
+        rv = r_now[m, 0] * v[m, 0] + r_now[m, 1] * v[m, 1] + r_now[m, 2] * v[m, 2]
+        tau = -rv / vv if vv > 1e-18 else 0.0
+        if tau < 0.0:  # NaN stays NaN, as np.maximum
+            tau = 0.0
+        for c in range(3):
+            cpa[m, c] = r_now[m, c] + v[m, c] * tau
+        vz = v[m, 2]
+        if confidence_k > 0 and np.isfinite(se[m, 2]):
+            vz = vz + confidence_k * se[m, 2]
+        rz = r_now[m, 2]
+        if np.isnan(rz) or np.isnan(vz):
+            ttc[m] = np.nan
+        else:
+            closing = max(-vz, 0.0)
+            ttc[m] = rz / closing if closing > 0 and rz > 0 else np.inf
+        if -v[m, 2] < min_closing_mps:  # round-off velocities of static points
+            ttc[m] = np.inf
+        if not usable[m]:
+            continue
+        if novel[m]:
+            status[m] = _TOO_SHORT
+            continue
+        far = np.sqrt(cpa[m, 0] ** 2 + cpa[m, 1] ** 2 + cpa[m, 2] ** 2) > cpa_max_m
+        if far or rz > depth_cap_m:
+            status[m] = _NO_RISK
+        elif not np.isfinite(ttc[m]):
+            status[m] = _RECEDING
+        else:
+            status[m] = _TTC_VALID
+    return v, se, r_now, cpa, ttc, novel
 
 
 def _track_decisions(
@@ -369,26 +450,11 @@ def _track_decisions(
             raise ValueError(f"ttc_for_window: exclude has shape {exclude.shape}, expected ({M},)")
         status[exclude & usable] = Status.GROUND
         usable &= ~exclude
-    v, se, r_now = _track_motion(window.t_s, r, mask, conf.min_samples)
-    novel = ~np.isfinite(v).all(axis=1) | ~np.isfinite(r_now).all(axis=1)
-    status[usable & novel] = Status.TOO_SHORT
-    usable &= ~novel
-    cpa, _ = closest_point_of_approach(r_now, v)
-    if conf.velocity_confidence_k > 0:
-        v_conf = v.copy()
-        v_conf[:, 2] += conf.velocity_confidence_k * np.nan_to_num(se[:, 2], nan=0.0)
-        ttc = time_to_collision(r_now, v_conf)
-    else:
-        ttc = time_to_collision(r_now, v)
-    ttc[-v[:, 2] < conf.min_closing_mps] = np.inf  # round-off velocities of static points
-    far = np.linalg.norm(cpa, axis=1) > geo.cpa_max_m
-    beyond = r_now[:, 2] > geo.depth_cap_m
-    status[usable & (far | beyond)] = Status.NO_RISK
-    usable &= ~(far | beyond)
-    recede = ~np.isfinite(ttc)
-    status[usable & recede] = Status.RECEDING
-    usable &= ~recede
-    status[usable] = Status.TTC_VALID
+    v, se, r_now, cpa, ttc, novel = _per_track_kernel(
+        np.asarray(window.t_s, np.float64), np.ascontiguousarray(r, dtype=np.float64),
+        np.ascontiguousarray(mask), status, usable, conf.min_samples, conf.velocity_confidence_k,
+        conf.min_closing_mps, geo.cpa_max_m, geo.depth_cap_m,
+    )  # fmt: skip
     ttc_out = np.where(novel, np.nan, ttc)
     if novel.all():
         return no_estimate(window, "no track with a velocity estimate", status, sba), novel
@@ -445,7 +511,7 @@ def hybrid_ttc_for_window(
     if not (~inlier & ~novel).any():
         # the own-lifting pass has an estimate when an inlier with a static-landmark velocity (enough samples,
         # a time spread) has finite own samples too (finite samples give a finite fit)
-        finite = ~(window.mask & ~np.isfinite(own).all(axis=2)).any(axis=1)
+        finite = _seen_finite(window.mask, np.ascontiguousarray(own))
         if not (inlier & ~novel & finite).any():
             return ttc_for_window(window, conf, sba, exclude)  # no estimate
     return dec

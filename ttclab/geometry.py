@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numba import njit
 
 __all__ = [
     "GeometryConfig",
@@ -230,10 +231,65 @@ def least_squares_fit(
     Returns:
         v (M, 3) in m/s and its standard errors se (M, 3) (NaN with fewer than 3 samples).
     """
-    moments = _ls_moments(t_s, r, mask)
-    v = _slope(*moments)
-    v[moments[1] < min_samples] = np.nan
-    return v, _slope_error(v, *moments)
+    t = np.asarray(t_s, dtype=np.float64)
+    r = np.asarray(r, dtype=np.float64)
+    if mask is None:
+        mask = np.all(np.isfinite(r), axis=-1)
+    if r.ndim != 3 or r.shape[2] != 3 or mask.shape != r.shape[:2] or t.shape != r.shape[1:2]:
+        raise ValueError(f"least_squares_fit: expected t_s (N,), r (M, N, 3), mask (M, N); got {t.shape}, "
+                         f"{r.shape}, {np.shape(mask)}")  # fmt: skip
+    return _ls_fit_kernel(t, np.ascontiguousarray(r), np.ascontiguousarray(mask, dtype=np.bool_), min_samples)
+
+
+@njit(cache=True, error_model="numpy")
+def _ls_fit_kernel(t, r, mask, min_samples):
+    """:func:`least_squares_fit` per track in one pass over its samples (the moments of :func:`_ls_moments`,
+    the slope of :func:`_slope`, the error of :func:`_slope_error`)."""
+    M, N = mask.shape
+    v = np.full((M, 3), np.nan)
+    se = np.full((M, 3), np.nan)
+    dt = np.empty(N)
+    for m in range(M):
+        n = 0
+        ts = 0.0
+        rs0 = rs1 = rs2 = 0.0
+        for k in range(N):
+            if mask[m, k]:
+                n += 1
+                ts += t[k]
+                rs0 += r[m, k, 0]
+                rs1 += r[m, k, 1]
+                rs2 += r[m, k, 2]
+        if n < 2 or n < min_samples:
+            continue
+        tm, rm0, rm1, rm2 = ts / n, rs0 / n, rs1 / n, rs2 / n
+        sxx = sxy0 = sxy1 = sxy2 = 0.0
+        for k in range(N):
+            if mask[m, k]:
+                dt[k] = t[k] - tm
+                sxx += dt[k] * dt[k]
+                sxy0 += dt[k] * (r[m, k, 0] - rm0)
+                sxy1 += dt[k] * (r[m, k, 1] - rm1)
+                sxy2 += dt[k] * (r[m, k, 2] - rm2)
+        if sxx <= 1e-18:
+            continue
+        v0, v1, v2 = sxy0 / sxx, sxy1 / sxx, sxy2 / sxx
+        v[m, 0], v[m, 1], v[m, 2] = v0, v1, v2
+        if n < 3:
+            continue
+        q0 = q1 = q2 = 0.0
+        for k in range(N):
+            if mask[m, k]:
+                e0 = r[m, k, 0] - rm0 - v0 * dt[k]
+                e1 = r[m, k, 1] - rm1 - v1 * dt[k]
+                e2 = r[m, k, 2] - rm2 - v2 * dt[k]
+                q0 += e0 * e0
+                q1 += e1 * e1
+                q2 += e2 * e2
+        se[m, 0] = np.sqrt(q0 / (n - 2) / sxx)
+        se[m, 1] = np.sqrt(q1 / (n - 2) / sxx)
+        se[m, 2] = np.sqrt(q2 / (n - 2) / sxx)
+    return v, se
 
 
 def _slope(w, n, dt, rc, sxx) -> np.ndarray:

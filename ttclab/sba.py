@@ -49,6 +49,10 @@ max(``outlier_threshold``, ``outlier_median_factor`` × median) (at most ``max_d
 inliers per round, worst first), re-solve warm-started, until nothing is dropped or
 ``robust_max_rounds`` is reached. Moving objects and bad depth are outliers of the static-world cost.
 
+Compiled path: windows certified at rank 3 (the pipeline's) are solved by :mod:`ttclab.sba_kernel`, the
+robust loop included; the Python solver here handles the rest (no estimate, the staircase) and is the
+kernel's test reference (docs/sba.md §7).
+
 Local baselines on exactly the same cost live in ``ttclab.sba_local``: ``solve_window_local`` (the full
 problem with explicit landmarks, ``scipy.optimize.least_squares`` with the analytic sparse Jacobian) and
 ``solve_window_reduced`` (Levenberg–Marquardt on this module's reduced problem).

@@ -8,6 +8,9 @@ with the exact Hessian in the gauge-fixed chart, the optimality certificate and 
 round-off (``tests/test_sba_kernel.py``). A window it cannot certify at rank 3 goes back to the Python
 solver, which climbs the Riemannian staircase.
 
+Size: one compiled solver (reduction, start, trust region, certificate, rounding, robust loop) whose parts
+call only each other and share the block layout of Y; split up, each part would import the others.
+
 Shapes: N frames, M tracks; qT (N, M, 3) lifted points (0 where unobserved), wT (N, M) weights (0 = no
 observation); Y (3N, 3) the stack of blocks Y_k = (s_k R_k)ᵀ.
 """

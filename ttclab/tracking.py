@@ -232,6 +232,8 @@ class TrackManager:
         self._pts = np.zeros((0, W, 3))
         self._obs = np.zeros((0, W), bool)
         self._valid = np.zeros((0, W), bool)
+        self._capacity = 0  # rows of the buffers behind the per-track arrays (they are views of them)
+        self._buffers: dict[str, np.ndarray] = {}
         self._ring_ts = np.zeros(W, np.int64)
         self._kp_tracks: collections.deque[np.ndarray] = collections.deque(maxlen=self.conf.max_lag)
         self._last_ts: int | None = None
@@ -451,27 +453,46 @@ class TrackManager:
         self._n += 1
         return TrackFrame(ts_us=ts_us, frame_index=n, track_ids=assigned, status=status, in_ba=eligible)
 
+    _TRACK_ARRAYS = (
+        "_ids", "_start", "_last_seen", "_last_valid_frame", "_last_valid_pt", "_eligible", "_status",
+        "_uv", "_depth", "_pts", "_obs", "_valid",
+    )  # fmt: skip
+
     def _compact(self, keep: np.ndarray) -> None:
-        for name in (
-            "_ids", "_start", "_last_seen", "_last_valid_frame", "_last_valid_pt", "_eligible", "_status",
-            "_uv", "_depth", "_pts", "_obs", "_valid",
-        ):  # fmt: skip
-            setattr(self, name, getattr(self, name)[keep])
+        for name in self._TRACK_ARRAYS:
+            self._buffers[name] = getattr(self, name)[keep]  # fresh arrays without spare rows
+            setattr(self, name, self._buffers[name])
+        self._capacity = len(self._ids)
 
     def _append(self, k: int, n: int) -> None:
-        W = self.conf.window
-        self._ids = np.concatenate([self._ids, self._next_id - k + np.arange(k)])
-        self._start = np.concatenate([self._start, np.full(k, n)])
-        self._last_seen = np.concatenate([self._last_seen, np.full(k, n)])
-        self._last_valid_frame = np.concatenate([self._last_valid_frame, np.full(k, -1)])
-        self._last_valid_pt = np.concatenate([self._last_valid_pt, np.full((k, 3), np.nan)])
-        self._eligible = np.concatenate([self._eligible, np.zeros(k, bool)])
-        self._status = np.concatenate([self._status, np.full(k, Status.NEW, np.int8)])
-        self._uv = np.concatenate([self._uv, np.full((k, W, 2), np.nan)])
-        self._depth = np.concatenate([self._depth, np.full((k, W), np.nan)])
-        self._pts = np.concatenate([self._pts, np.full((k, W, 3), np.nan)])
-        self._obs = np.concatenate([self._obs, np.zeros((k, W), bool)])
-        self._valid = np.concatenate([self._valid, np.zeros((k, W), bool)])
+        """k new tracks (ids ``_next_id − k`` …) opened at frame n. The arrays are views of buffers that grow
+        by doubling, so opening tracks does not copy every open track each frame."""
+        size = len(self._ids)
+        need = size + k
+        if need > self._capacity:
+            cap = max(2 * need, 1024)
+            for name in self._TRACK_ARRAYS:
+                old = getattr(self, name)
+                buf = np.empty((cap, *old.shape[1:]), old.dtype)
+                buf[:size] = old
+                setattr(self, name, buf[:size])
+                self._buffers[name] = buf
+            self._capacity = cap
+        for name in self._TRACK_ARRAYS:
+            setattr(self, name, self._buffers[name][:need])
+        new = slice(size, need)
+        self._ids[new] = self._next_id - k + np.arange(k)
+        self._start[new] = n
+        self._last_seen[new] = n
+        self._last_valid_frame[new] = -1
+        self._last_valid_pt[new] = np.nan
+        self._eligible[new] = False
+        self._status[new] = Status.NEW
+        self._uv[new] = np.nan
+        self._depth[new] = np.nan
+        self._pts[new] = np.nan
+        self._obs[new] = False
+        self._valid[new] = False
 
     # ------------------------------------------------------------------ window
     def window(self) -> TrackWindow:
