@@ -80,9 +80,9 @@ def test_derotate_observations_convention():
 
 @pytest.mark.parametrize("seed", range(12))
 def test_neighbour_search_is_the_brute_force_one(seed):
-    """The grid search's groups against all pairwise distances: the k nearest within the radius, nearest
-    first, the point itself leading (rounded coordinates make duplicates and equal distances; clusters and
-    a lone far point make cells of very different occupancy; one point, or all points at one place)."""
+    """The sweep's groups against all pairwise distances: the k nearest within the radius, nearest first,
+    the point itself leading (rounded coordinates make duplicates and equal distances; a dense cluster and a
+    lone far point; one point, or all points at one place)."""
     rng = np.random.default_rng(seed)
     m, k, radius = int(rng.integers(1, 300)), int(rng.integers(2, 12)), float(rng.uniform(0.02, 1.0))
     k = min(k, m)
@@ -94,7 +94,7 @@ def test_neighbour_search_is_the_brute_force_one(seed):
         p[-1] = (9.0, -7.0)
     if seed == 4:
         p[:] = 0.25
-    nb, member = _neighbours_within(p, k, radius)
+    nb, member = _neighbours_within(p, np.argsort(p[:, 0], kind="stable"), k, radius)
     d2 = ((p[:, None] - p[None]) ** 2).sum(-1)
     for i in range(m):
         near = np.flatnonzero(d2[i] <= radius**2)

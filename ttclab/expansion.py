@@ -177,7 +177,7 @@ def optical_expansion(
     p_now = now[:, idx_now]  # (2, m)
     radius = conf.radius_frac * image_width / f
     pts = np.ascontiguousarray(p_now.T)
-    nb, member = _neighbours_within(pts, k, radius)
+    nb, member = _neighbours_within(pts, np.argsort(pts[:, 0], kind="stable"), k, radius)
     nb = idx_now[nb]  # (m, k) track indices, first = the track itself
     _drop_other_surfaces(nb, member, np.ascontiguousarray(depth_now_m, np.float64), conf.max_depth_ratio)
     eta, se, ok, n_last = _group_expansion(
@@ -192,89 +192,49 @@ def optical_expansion(
     return ExpansionResult(inv_ttc, sigma, n_members)
 
 
-@njit(cache=True, error_model="numpy")
-def _neighbours_within(p, k, radius):
-    """The ``k`` nearest points of every point within ``radius`` (itself first), from a uniform grid.
-
-    The cells hold about k points each (from the points' bounding box); each point's search visits square
-    rings of cells around its own and stops once the k-th best distance is inside the covered square (or
-    the square reaches the radius).
+@njit(cache=True)
+def _neighbours_within(p, order, k, radius):
+    """The ``k`` nearest points of every point within ``radius`` (itself first), by a sweep along x.
 
     Args:
-        p: (m, 2) finite points; k: neighbours per point, itself included (k ≤ m); radius: search radius.
+        p: (m, 2) points; order: (m,) indices that sort them by x; k: neighbours per point, itself
+            included (k ≤ m); radius: search radius.
 
     Returns:
         (nb (m, k) indices sorted by distance, member (m, k) bool: a neighbour within the radius; slots
         without one hold index 0).
     """
     m = p.shape[0]
+    xs = p[order, 0]
     nb = np.zeros((m, k), np.int64)
     member = np.zeros((m, k), np.bool_)
-    if m == 0:
-        return nb, member
-    x0, x1, y0, y1 = p[0, 0], p[0, 0], p[0, 1], p[0, 1]
-    for i in range(m):
-        x0, x1 = min(x0, p[i, 0]), max(x1, p[i, 0])
-        y0, y1 = min(y0, p[i, 1]), max(y1, p[i, 1])
-    h = np.sqrt(max((x1 - x0) * (y1 - y0), 1e-300) * k / m)  # ~k points per cell
-    h = min(max(h, radius / 64.0, 1e-12), max(radius, 1e-12))
-    nx = int((x1 - x0) / h) + 1
-    ny = int((y1 - y0) / h) + 1
-    cx = np.empty(m, np.int64)
-    cy = np.empty(m, np.int64)
-    start = np.zeros(nx * ny + 1, np.int64)
-    for i in range(m):  # counting sort of the points by cell
-        cx[i] = min(int((p[i, 0] - x0) / h), nx - 1)
-        cy[i] = min(int((p[i, 1] - y0) / h), ny - 1)
-        start[cy[i] * nx + cx[i] + 1] += 1
-    for c in range(nx * ny):
-        start[c + 1] += start[c]
-    fill = start[:-1].copy()
-    cell_pts = np.empty(m, np.int64)
-    for i in range(m):
-        c = cy[i] * nx + cx[i]
-        cell_pts[fill[c]] = i
-        fill[c] += 1
     best_d = np.empty(k)
     best_j = np.empty(k, np.int64)
     r2 = radius * radius
-    max_ring = int(radius / h) + 1
-    for i in range(m):
+    for s in range(m):
+        i = order[s]
         xi, yi = p[i, 0], p[i, 1]
         best_d[0], best_j[0] = -1.0, i  # the point itself leads, even among duplicates
         n = 1
-        # distance from the point to the edges of its own cell: ring R covers R·h + margin around it
-        margin = min(xi - (x0 + cx[i] * h), x0 + (cx[i] + 1) * h - xi, yi - (y0 + cy[i] * h),
-                     y0 + (cy[i] + 1) * h - yi)  # fmt: skip
-        margin = max(margin, 0.0)
-        for ring in range(max_ring + 1):
-            for gy in range(cy[i] - ring, cy[i] + ring + 1):
-                if gy < 0 or gy >= ny:
-                    continue
-                edge_row = gy == cy[i] - ring or gy == cy[i] + ring
-                gx = cx[i] - ring
-                while gx <= cx[i] + ring:
-                    if 0 <= gx < nx:
-                        c = gy * nx + gx
-                        for a in range(start[c], start[c + 1]):
-                            j = cell_pts[a]
-                            if j == i:
-                                continue
-                            dx = p[j, 0] - xi
-                            dy = p[j, 1] - yi
-                            d2 = dx * dx + dy * dy
-                            if d2 <= r2 and (n < k or d2 < best_d[k - 1]):
-                                q = n if n < k else k - 1  # insertion into the sorted list of the best k
-                                while q > 0 and best_d[q - 1] > d2:
-                                    best_d[q], best_j[q] = best_d[q - 1], best_j[q - 1]
-                                    q -= 1
-                                best_d[q], best_j[q] = d2, j
-                                n = min(n + 1, k)
-                    gx += 1 if edge_row or ring == 0 else 2 * ring  # inner rows: only the two edge cells
-            covered = ring * h + margin
-            whole_grid = min(cx[i], cy[i]) - ring <= 0 and cx[i] + ring >= nx - 1 and cy[i] + ring >= ny - 1
-            if whole_grid or covered * covered > r2 or (n == k and best_d[k - 1] <= covered * covered):
-                break
+        for step in (1, -1):  # sweep right, then left, while x alone can still be close enough
+            t = s + step
+            while 0 <= t < m:
+                dx = xs[t] - xi
+                bound = r2 if n < k else min(r2, best_d[k - 1])
+                if dx * dx > bound:
+                    break
+                j = order[t]
+                dy = p[j, 1] - yi
+                d2 = dx * dx + dy * dy
+                if d2 <= bound and (n < k or d2 < best_d[k - 1]):
+                    q = n if n < k else k - 1  # insertion into the sorted list of the best k
+                    while q > 0 and best_d[q - 1] > d2:
+                        if q < k:
+                            best_d[q], best_j[q] = best_d[q - 1], best_j[q - 1]
+                        q -= 1
+                    best_d[q], best_j[q] = d2, j
+                    n = min(n + 1, k)
+                t += step
         for q in range(n):
             nb[i, q] = best_j[q]
             member[i, q] = True

@@ -451,7 +451,8 @@ def landmark_trajectories(
     if ref is None:
         own = np.matmul(d.transpose(1, 0, 2), np.asarray(R, dtype=np.float64)).transpose(1, 0, 2)  # R_kᵀ d
         return own / np.asarray(s, dtype=np.float64)[None, :, None]
-    return d @ np.asarray(R, dtype=np.float64)[ref]
+    # d @ R_n as one 2D product: numpy's batched matmul over (M, W) is several times slower
+    return np.matmul(d.reshape(-1, 3), np.asarray(R, dtype=np.float64)[ref]).reshape(d.shape)
 
 
 def relative_positions_from_poses(
