@@ -71,6 +71,7 @@ from scipy.spatial.transform import Rotation
 
 from ttclab.sba_kernel import (
     DISCONNECTED,
+    NEEDS_PYTHON,
     degeneracy_code,
     finite_mask,
     frame_major,
@@ -250,7 +251,7 @@ def _check_inputs(points_cam: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray,
     mask = np.asarray(mask, dtype=bool)
     if mask.shape != points_cam.shape[:2]:
         raise ValueError(f"solve_window: mask shape {mask.shape} != points_cam shape {points_cam.shape[:2]}")
-    return points_cam, finite_mask(points_cam, mask)
+    return points_cam, finite_mask(np.ascontiguousarray(points_cam), np.ascontiguousarray(mask))
 
 
 @dataclass
@@ -805,7 +806,7 @@ def _solve_compiled(qT, wT, usable, nobs, Y0, conf: SBAConfig) -> SBAResult | No
         conf.min_tracks, conf.robust_max_rounds, conf.outlier_threshold, conf.outlier_median_factor,
         conf.max_drop_fraction,
     )  # fmt: skip
-    if status != 0:
+    if status == NEEDS_PYTHON:
         return None
     eps_f = 1e-12 * qscale * 3 * W
     cert = Certificate(
