@@ -299,6 +299,20 @@ def _tangent_vectors(Y, N):
 
 
 @njit(cache=True, error_model="numpy")
+def _tangent_coordinates(V, X, N):
+    """⟨ξ_m, X⟩ of a (3N, 3) matrix X with every tangent basis vector ξ_m (:func:`_tangent_vectors`)."""
+    out = np.zeros(4 * (N - 1))
+    for k in range(1, N):
+        for j in range(4):
+            acc = 0.0
+            for a in range(3):
+                for c in range(3):
+                    acc += V[k - 1, j, a, c] * X[3 * k + a, c]
+            out[4 * (k - 1) + j] = acc
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def _secular_root(a, lam, delta, lo, hi):
     """μ in [lo, hi] with ‖a / (λ + μ)‖ = Δ: Newton on 1/Δ − 1/‖η(μ)‖, which is concave and increasing, so
     the iterates from the left end rise monotonically to the root (Moré & Sorensen 1983)."""
@@ -365,14 +379,7 @@ def _trust_region(Q, Y, N, lam, qscale, grad_tol, max_iterations):
         G = _gradient_matrix(Q, Y, N, lam)
         GY = G @ Y
         V = _tangent_vectors(Y, N)
-        g = np.zeros(d)
-        for k in range(1, N):
-            for j in range(4):
-                acc = 0.0
-                for a in range(3):
-                    for c in range(3):
-                        acc += V[k - 1, j, a, c] * GY[3 * k + a, c]
-                g[4 * (k - 1) + j] = 2.0 * acc
+        g = 2.0 * _tangent_coordinates(V, GY, N)
         gn = np.sqrt(np.sum(g * g))
         if gn <= gtol:
             break
@@ -407,14 +414,7 @@ def _trust_region(Q, Y, N, lam, qscale, grad_tol, max_iterations):
                             acc += V[km - 1, jm, a, c] * ZV[col, 3 * km + a, c]
                     H[m, col] = 2.0 * acc
         if lam != 0.0:
-            P = np.zeros(d)
-            for k in range(1, N):
-                for j in range(4):
-                    acc = 0.0
-                    for a in range(3):
-                        for c in range(3):
-                            acc += Y[3 * k + a, c] * V[k - 1, j, a, c]
-                    P[4 * (k - 1) + j] = acc
+            P = _tangent_coordinates(V, Y, N)
             for k in range(1, N):
                 for i in range(4 * (k - 1), 4 * k):
                     for j in range(4 * (k - 1), 4 * k):

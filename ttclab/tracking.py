@@ -475,7 +475,6 @@ class TrackManager:
                 old = getattr(self, name)
                 buf = np.empty((cap, *old.shape[1:]), old.dtype)
                 buf[:size] = old
-                setattr(self, name, buf[:size])
                 self._buffers[name] = buf
             self._capacity = cap
         for name in self._TRACK_ARRAYS:
