@@ -128,6 +128,21 @@ def test_lag1_wins_and_duplicate_claims_get_new_tracks():
     assert f3.track_ids[1] == f1.track_ids[1]
 
 
+def test_duplicate_claims_keypoint_first_then_track():
+    """The rule's order, worked by hand: pairs (prev 0 → cur 0), (prev 0 → cur 1), (prev 1 → cur 1). Each
+    keypoint keeps its first pair: cur 0 ← prev 0, cur 1 ← prev 0 (prev 1's pair is dropped); then each
+    track its first remaining pair: track of prev 0 → cur 0. So cur 1 opens a new track and the track of
+    prev 1 is not continued (a greedy pass would have given cur 1 to it)."""
+    tm = TrackManager(TrackingConfig(max_lag=1))
+    uv = np.array([[10.0, 10.0], [20.0, 20.0]])
+    d = np.full(2, 2.0)
+    f0 = tm.update(0, uv, d, {}, K)
+    f1 = tm.update(DT_US, uv, d, {1: np.array([[0, 0], [0, 1], [1, 1]])}, K)
+    assert f1.track_ids[0] == f0.track_ids[0]
+    assert f1.status[1] == Status.NEW and f1.track_ids[1] not in f0.track_ids
+    assert tm.n_tracks == 2  # prev 1's track is closed: with max_lag 1 nothing can reach it any more
+
+
 def test_tracks_close_after_max_lag():
     tm = TrackManager(TrackingConfig(max_lag=2))
     uv, d = np.array([[10.0, 10.0]]), np.array([2.0])

@@ -205,7 +205,7 @@ def _neighbours_within(p, order, k, radius):
         without one hold index 0).
     """
     m = p.shape[0]
-    xs = p[order, 0]
+    xs, ys = p[order, 0], p[order, 1]  # in sweep order: the inner loop reads them sequentially
     nb = np.zeros((m, k), np.int64)
     member = np.zeros((m, k), np.bool_)
     best_d = np.empty(k)
@@ -223,10 +223,10 @@ def _neighbours_within(p, order, k, radius):
                 bound = r2 if n < k else min(r2, best_d[k - 1])
                 if dx * dx > bound:
                     break
-                j = order[t]
-                dy = p[j, 1] - yi
+                dy = ys[t] - yi
                 d2 = dx * dx + dy * dy
                 if d2 <= bound and (n < k or d2 < best_d[k - 1]):
+                    j = order[t]
                     q = n if n < k else k - 1  # insertion into the sorted list of the best k
                     while q > 0 and best_d[q - 1] > d2:
                         if q < k:

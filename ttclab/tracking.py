@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 
 import numpy as np
+from numba import njit
 
 from .geometry import lift_pixels
 
@@ -347,6 +348,8 @@ class TrackManager:
 
         # --- 1. match current keypoints to open tracks
         assigned = np.full(N, -1, np.int64)
+        slot_of = np.full(N, -1, np.int64)  # the matched tracks' rows
+        taken = np.zeros(len(self._ids), np.bool_)  # rows claimed by an earlier pair
         for lag in sorted((matches or {}).keys()):
             pairs = np.asarray(matches[lag], dtype=np.int64).reshape(-1, 2)
             if not 1 <= lag <= conf.max_lag:
@@ -364,29 +367,16 @@ class TrackManager:
                     f"TrackManager.update: lag-{lag} match indexes current keypoint {pairs[:, 1].max()}, "
                     f"but only {N} were given"
                 )
-            tid = prev_kp[pairs[:, 0]]
-            cur = pairs[:, 1]
-            slot = np.searchsorted(self._ids, tid)
-            slot = np.minimum(slot, max(len(self._ids) - 1, 0))
-            ok = (len(self._ids) > 0) & (assigned[cur] == -1)
-            if len(self._ids):
-                ok &= self._ids[slot] == tid
-                # only tracks last seen exactly at n-lag (a later sighting means the track went elsewhere)
-                ok &= self._last_seen[slot] == n - lag
-                ok &= ~np.isin(tid, assigned[assigned >= 0])
-            tid, cur = tid[ok], cur[ok]
-            _, first = np.unique(cur, return_index=True)
-            first.sort()
-            tid, cur = tid[first], cur[first]
-            _, first = np.unique(tid, return_index=True)
-            first.sort()
-            assigned[cur[first]] = tid[first]
+            # lag 1 first; only tracks last seen exactly at n-lag (a later sighting: it went elsewhere)
+            _claim_matches(prev_kp[pairs[:, 0]], pairs[:, 1], self._ids, self._last_seen, n - lag, assigned,
+                           slot_of, taken, np.zeros(N, np.bool_))  # fmt: skip
 
         # --- 2. close tracks that no match can reach any more (lazily: compaction copies every array, so
         # it runs once dead tracks are a large share; dead ones can neither match nor be eligible)
         keep = self._last_seen >= n - conf.max_lag
         n_dead = len(keep) - int(keep.sum())
-        if n_dead and n_dead >= max(256, len(keep) // 2):
+        compacted = bool(n_dead and n_dead >= max(256, len(keep) // 2))
+        if compacted:
             self._compact(keep)
         self._obs[:, col] = False
         self._valid[:, col] = False
@@ -397,11 +387,16 @@ class TrackManager:
         # --- 3. open new tracks for unmatched keypoints
         is_new = assigned < 0
         n_new = int(is_new.sum())
+        size = len(self._ids)
         if n_new:
             assigned[is_new] = self._next_id + np.arange(n_new)
             self._next_id += n_new
             self._append(n_new, n)
-        slot = np.searchsorted(self._ids, assigned)
+        if compacted:
+            slot = np.searchsorted(self._ids, assigned)
+        else:  # rows found by the matching; new tracks' ids ascend at the end
+            slot = slot_of
+            slot[is_new] = size + np.arange(n_new)
 
         # --- 4. lift, depth rules, jump rule
         pts = lift_pixels(uv, np.where(np.isfinite(depth_m), depth_m, np.nan), K, dist)
@@ -519,6 +514,26 @@ class TrackManager:
             other_track_ids=self._ids[other].copy(),
             other_status=self._status[other].copy(),
         )
+
+
+@njit(cache=True)
+def _claim_matches(tid, cur, ids, last_seen, seen_at, assigned, slot_of, taken, cur_taken):
+    """In place: one lag's pairs (track ``tid``, keypoint ``cur``) continue tracks last seen at ``seen_at``,
+    not yet claimed; each keypoint keeps its first such pair, then each track its first remaining one."""
+    P, T = len(tid), len(ids)
+    row = np.searchsorted(ids, tid)
+    first = np.zeros(P, np.bool_)
+    for p in range(P):
+        r, c = row[p], cur[p]
+        if r < T and ids[r] == tid[p] and last_seen[r] == seen_at and assigned[c] == -1 and not taken[r]:
+            if not cur_taken[c]:
+                cur_taken[c] = first[p] = True
+    for p in range(P):
+        r = row[p]
+        if first[p] and not taken[r]:
+            taken[r] = True
+            assigned[cur[p]] = tid[p]
+            slot_of[cur[p]] = r
 
 
 #: modes of :func:`sample_depth`
