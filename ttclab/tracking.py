@@ -369,7 +369,7 @@ class TrackManager:
                 )
             # lag 1 first; only tracks last seen exactly at n-lag (a later sighting: it went elsewhere)
             _claim_matches(prev_kp[pairs[:, 0]], pairs[:, 1], self._ids, self._last_seen, n - lag, assigned,
-                           slot_of, taken, np.zeros(N, np.bool_))  # fmt: skip
+                           slot_of, taken)  # fmt: skip
 
         # --- 2. close tracks that no match can reach any more (lazily: compaction copies every array, so
         # it runs once dead tracks are a large share; dead ones can neither match nor be eligible)
@@ -517,12 +517,13 @@ class TrackManager:
 
 
 @njit(cache=True)
-def _claim_matches(tid, cur, ids, last_seen, seen_at, assigned, slot_of, taken, cur_taken):
+def _claim_matches(tid, cur, ids, last_seen, seen_at, assigned, slot_of, taken):
     """In place: one lag's pairs (track ``tid``, keypoint ``cur``) continue tracks last seen at ``seen_at``,
     not yet claimed; each keypoint keeps its first such pair, then each track its first remaining one."""
     P, T = len(tid), len(ids)
     row = np.searchsorted(ids, tid)
     first = np.zeros(P, np.bool_)
+    cur_taken = np.zeros(len(assigned), np.bool_)
     for p in range(P):
         r, c = row[p], cur[p]
         if r < T and ids[r] == tid[p] and last_seen[r] == seen_at and assigned[c] == -1 and not taken[r]:
