@@ -522,8 +522,7 @@ def _claim_matches(tid, cur, ids, last_seen, seen_at, assigned, slot_of, taken):
     not yet claimed; each keypoint keeps its first such pair, then each track its first remaining one."""
     P, T = len(tid), len(ids)
     row = np.searchsorted(ids, tid)
-    first = np.zeros(P, np.bool_)
-    cur_taken = np.zeros(len(assigned), np.bool_)
+    first, cur_taken = np.zeros(P, np.bool_), np.zeros(len(assigned), np.bool_)
     for p in range(P):
         r, c = row[p], cur[p]
         if r < T and ids[r] == tid[p] and last_seen[r] == seen_at and assigned[c] == -1 and not taken[r]:
