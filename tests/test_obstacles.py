@@ -7,6 +7,7 @@ import pytest
 from scipy.special import ndtr
 
 from ttclab.decision import DecisionConfig, obstacle_rule, ttc_for_window
+from ttclab.expansion import ExpansionResult
 from ttclab.geometry import closest_point_of_approach, motion_primitive
 from ttclab.obstacles import (
     ObstacleConfig,
@@ -16,6 +17,7 @@ from ttclab.obstacles import (
     group_obstacles,
     inverse_ttc_from_depth,
     link_components,
+    moving_bodies,
     nearer_side_cpa,
     robust_mean,
     robust_means,
@@ -180,6 +182,67 @@ def test_obstacle_rule_ignores_isolated_fast_tracks_and_catches_a_group():
     dec = obstacle_rule(ttc_for_window(win, conf), win, conf)
     assert dec.alarm and dec.p_alarm > 0.9 and dec.min_ttc_s == pytest.approx(0.625, rel=0.05)
     assert dec.chosen_track_id >= 60  # a member of the group
+
+
+def test_moving_bodies_needs_both_cues_against_the_grid():
+    # four obstacles of 5 tracks each, then 40 grid points in obstacles 0, 1 and 2 (none in 3)
+    lab = np.concatenate([np.repeat([0, 1, 2, 3], 5), np.repeat([0, 1, 2, 0], 10)])
+    e_t = np.concatenate([np.full(5, 1.0), np.full(5, 0.3), np.full(10, 1.0)])
+    e_x = np.concatenate([np.full(5, 0.9), np.full(5, 0.3), np.full(5, 0.3), np.full(5, 1.0)])
+    e_g = np.concatenate([np.full(10, 0.01), np.full(20, 0.3), np.full(10, 0.01)])  # 0: a standing robot
+    s_t, s_x, s_g = np.full(20, 0.1), np.full(20, 0.1), np.full(40, 0.014)
+    conf = ObstacleConfig()
+
+    def moving(e_t, e_x, conf=conf):
+        return moving_bodies(lab, 4, e_t, s_t, e_x, s_x, e_g, s_g, conf)
+
+    # 0: both cues say ~1 /s against a grid at 0.01 /s; 1: all agree; 2: the expansion agrees with the
+    # grid; 3: no grid member to contradict
+    assert moving(e_t, e_x).tolist() == [True, False, False, False]
+    assert moving(None, e_x).tolist() == [True, False, False, False]  # the expansion's test alone
+    # the cues must point the same way: a depth cue above and an expansion cue below the grid is a conflict
+    ex2 = e_x.copy()
+    ex2[:5] = -0.9
+    assert not moving(e_t, ex2)[0] and moving(None, ex2)[0]
+    # a cue needs max(min_front, min_tracks) = 3 finite members
+    ex3 = e_x.copy()
+    ex3[:3] = np.nan
+    assert not moving(e_t, ex3)[0]
+    # each cue alone must clear moving_cue_k = 2. Depth cue at 0.15: σ² = ½·0.1² + ½·0.1²/5 = 0.006; the
+    # grid's σ² = ½·0.014² + ½·0.014²/20 ≈ 1.03e-4; z = 0.14 / √(0.006 + 1.03e-4) ≈ 1.79 (the fused z ≈ 12.5)
+    et4 = e_t.copy()
+    et4[:5] = 0.15
+    assert not moving(et4, e_x)[0]
+    et4[:5] = 0.2  # z = 0.19 / 0.078 ≈ 2.43
+    assert moving(et4, e_x)[0]
+    assert not moving(e_t, e_x, ObstacleConfig(moving_k=None)).any()
+    with pytest.raises(ValueError, match="moving_k"):
+        ObstacleConfig(moving_k=0.0)
+
+
+def test_obstacle_rule_catches_a_pedestrian_the_depth_grid_calls_static():
+    """A standing camera, a pedestrian 1 m ahead walking at it at 1.6 m/s (TTC 0.625 s): 8 tracks and a
+    depth grid of 60 points on the body. The grid points are static-world candidates (the ego-motion is
+    zero), so they say "not closing" and outvote the tracks, unless the tracks' depth and expansion cues
+    reveal a moving body."""
+    t = np.array([-0.16, -0.12, -0.08, -0.04, 0.0])
+    rng = np.random.default_rng(3)
+    g = np.column_stack([rng.uniform(-0.15, 0.15, 8), rng.uniform(-0.15, 0.15, 8), np.full(8, 1.0)])
+    group = g[:, None] + np.outer(-t, [0, 0, 1.6])[None]
+    win = _window(group, t)
+    body = np.column_stack([rng.uniform(-0.2, 0.2, 60), rng.uniform(-0.2, 0.2, 60), np.full(60, 1.0)])
+    dense = (body, np.zeros(3), np.full(3, 0.01))
+    expansion = ExpansionResult(np.full(8, 1.6), np.full(8, 0.15), np.full(8, 5))
+    conf = DecisionConfig(use_sba=False, alarm_rule="obstacle")
+    raw = ttc_for_window(win, conf)  # without a BA every track follows its own motion
+    dec = obstacle_rule(raw, win, conf, expansion, dense, own=lambda: raw)
+    assert dec.alarm and dec.min_ttc_s == pytest.approx(0.625, rel=0.05)
+    assert dec.obstacles.n_tracks[dec.obstacles.best] == 8  # the grid left the moving body's obstacle
+    assert not obstacle_rule(raw, win, conf, expansion, dense).alarm  # no own motion: no test
+    off = DecisionConfig(use_sba=False, alarm_rule="obstacle", obstacles=ObstacleConfig(moving_k=None))
+    assert not obstacle_rule(raw, win, off, expansion, dense, own=lambda: raw).alarm
+    static = ExpansionResult(np.zeros(8), np.full(8, 0.15), np.full(8, 5))  # the expansion sees no approach
+    assert not obstacle_rule(raw, win, conf, static, dense, own=lambda: raw).alarm
 
 
 def _brute_force_groups(p: np.ndarray, link_m: float, link_rel: float) -> tuple[int, np.ndarray]:

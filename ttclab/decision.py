@@ -27,7 +27,9 @@ that shares its statuses and intermediate arrays.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 from numba import njit
@@ -47,6 +49,7 @@ from ttclab.obstacles import (
     fuse_inverse_ttc,
     group_obstacles,
     inverse_ttc_from_depth,
+    moving_bodies,
     nearer_side_cpa,
 )
 from ttclab.sba import SBAConfig, SBAResult, solve_window
@@ -612,8 +615,13 @@ def decide_frame(
             if hybrid and sba_res is not None and sba_res.ok:
                 own = ~np.asarray(sba_res.inliers, bool)  # the inliers follow the SBA's ego-motion
             dec = substitute_filtered(dec, filtered, own, dconf.geometry)
+        own = None  # the tracks' own motion, computed only when the moving-body test needs it
+        if hybrid and sba_res is not None and sba_res.ok:
+            own = partial(ttc_for_window, win, dconf, sba_res, exclude=exclude)
+        elif dconf.lifting == "per-observation":
+            own = partial(replace, dec)  # every track already follows its own motion
         dec = obstacle_rule(dec, win, dconf, expansion if dconf.use_expansion else None,
-                            dense if dconf.dense_depth else None)  # fmt: skip
+                            dense if dconf.dense_depth else None, own)  # fmt: skip
     return dec
 
 
@@ -646,6 +654,7 @@ def obstacle_rule(
     dconf: DecisionConfig,
     expansion: ExpansionResult | None = None,
     dense: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    own: Callable[[], FrameDecision] | None = None,
 ) -> FrameDecision:
     """Replace the per-track frame rule by the obstacle rule (:mod:`ttclab.obstacles`).
 
@@ -653,6 +662,12 @@ def obstacle_rule(
     RECEDING: a receding member lowers its obstacle's estimate). Each track's TTC becomes 1/η of its
     (fused) inverse-TTC estimate; the frame TTC is the most threatening obstacle's, the chosen track its
     front member with the largest η and the primitive points away from the obstacle's CPA.
+
+    ``dense``: static-world candidates of the depth grid, members of the obstacles like tracks. ``own``:
+    computes the tracks' own motion (per-observation lifting for every track, BA inliers too); an obstacle
+    whose tracks' own motion and expansion both contradict its grid members is a moving body
+    (:func:`ttclab.obstacles.moving_bodies`): its grid members leave it and its tracks take their own
+    motion. Without ``own`` (or ``dense``, or ``expansion``) there is no such test.
     """
     geo, oconf = dconf.geometry, dconf.obstacles
     status = dec.status.copy()
@@ -685,6 +700,30 @@ def obstacle_rule(
             eta_x = np.concatenate([eta_x, np.full(P, np.nan)])
             sig_x = np.concatenate([sig_x, np.full(P, np.nan)])
     obs = group_obstacles(pos, eta_all, sig_all, cpa, cand_all, geo.alarm_ttc_s, oconf, eta_x, sig_x)
+    test = len(pos) > M and expansion is not None and own is not None and oconf.moving_k is not None
+    ex_args = (expansion.inv_ttc, expansion.sigma, eta_all[M:], sig_all[M:]) if test else ()
+    if test and moving_bodies(obs.label, obs.n_obstacles, None, None, *ex_args, oconf).any():
+        od = own()
+        o_cand = np.isin(od.status, (Status.TTC_VALID, Status.MIN_TTC, Status.RECEDING))
+        o_se = od.velocity_se if od.velocity_se is not None else np.full_like(od.velocity, np.nan)
+        e_o, s_o = inverse_ttc_from_depth(od.position, od.velocity, o_se, span, oconf)
+        e_o = np.where(o_cand, e_o, np.nan)
+        moving = moving_bodies(obs.label, obs.n_obstacles, e_o, s_o, *ex_args, oconf)
+        if moving.any():
+            # a moving body's tracks follow their own motion; its grid points assumed a static world
+            body = np.isin(obs.label, np.flatnonzero(moving))
+            bt = body[:M]
+            pos, cpa, eta_all, sig_all, cand_all = (a.copy() for a in (pos, cpa, eta_all, sig_all, cand_all))
+            pos[:M][bt], cpa[:M][bt], cand_all[:M][bt] = od.position[bt], od.cpa[bt], o_cand[bt]
+            eta_all[:M][bt], sig_all[:M][bt] = e_o[bt], s_o[bt]
+            cand_all[M:] &= ~body[M:]
+            eta_d, sigma_d, cand = eta_all[:M], sig_all[:M], cand_all[:M]
+            vel, vse = dec.velocity.copy(), se.copy()
+            vel[bt], vse[bt] = od.velocity[bt], o_se[bt]
+            status[bt] = np.where(od.status[bt] == Status.MIN_TTC, Status.TTC_VALID, od.status[bt])
+            dec = replace(dec, position=pos[:M].copy(), cpa=cpa[:M].copy(), velocity=vel, velocity_se=vse,
+                          ttc_s=np.where(bt, od.ttc_s, dec.ttc_s))  # fmt: skip
+            obs = group_obstacles(pos, eta_all, sig_all, cpa, cand_all, geo.alarm_ttc_s, oconf, eta_x, sig_x)
     if expansion is not None:
         eta, _ = fuse_inverse_ttc(eta_d, sigma_d, expansion.inv_ttc, expansion.sigma)  # per-track display
     else:

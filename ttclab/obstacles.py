@@ -23,6 +23,10 @@ when its probability exceeds ``alarm_probability``; the motion primitive points 
 obstacle's (weighted) closest point of approach (an ablation: for an obstacle across the path, the CPA of
 its part nearest in time, :func:`nearer_side_cpa`).
 
+With dense depth, the obstacles also hold static-world candidates of a depth grid; on a body that moves
+by itself they outvote its tracks, unless both of the tracks' own cues contradict them
+(:func:`moving_bodies`: the grid points then leave the body's obstacle).
+
 Size: one stage (per-track η, grouping, per-obstacle estimates and cue fusion, the ablation's side rule)
 with the compiled kernels of its per-frame loops.
 """
@@ -46,6 +50,7 @@ __all__ = [
     "group_obstacles",
     "inverse_ttc_from_depth",
     "link_components",
+    "moving_bodies",
     "nearer_side_cpa",
     "robust_mean",
     "robust_means",
@@ -87,6 +92,12 @@ class ObstacleConfig:
             nearest members, already is the nearer side of a face there) and as many with monocular depth.
         side_quantile: ``"nearer-side"`` takes the weighted mean CPA of this share of the members, those
             nearest in bearing to the fit's maximum.
+        moving_k: an obstacle with depth-grid members (static-world candidates) is a moving body, and
+            loses them, when its tracks' own η (their depth-based and optical-expansion estimates fused)
+            differs from the grid members' η by more than this many standard errors and each cue alone by
+            more than ``moving_cue_k`` in the same direction (:func:`moving_bodies`); None: the grid
+            members always stay.
+        moving_cue_k: see ``moving_k``.
     """
 
     link_m: float = 0.3
@@ -102,6 +113,8 @@ class ObstacleConfig:
     expansion_common: float = 0.2
     wide_primitive: str = "front-mean"
     side_quantile: float = 0.2
+    moving_k: float | None = 3.0
+    moving_cue_k: float = 2.0
 
     def __post_init__(self) -> None:
         if self.link_m <= 0 or self.link_rel < 0:
@@ -123,6 +136,9 @@ class ObstacleConfig:
                              f"got {self.wide_primitive!r}")
         if not 0 < self.side_quantile <= 0.5:
             raise ValueError(f"ObstacleConfig.side_quantile must be in (0, 0.5], got {self.side_quantile}")
+        if (self.moving_k is not None and not self.moving_k > 0) or not self.moving_cue_k >= 0:
+            raise ValueError(f"ObstacleConfig.moving_k must be > 0 or None and moving_cue_k >= 0, "
+                             f"got {self.moving_k}, {self.moving_cue_k}")
         if self.min_front < 1 or self.min_sigma <= 0 or self.robust_k <= 0 or self.min_tracks < 1:
             raise ValueError("ObstacleConfig: min_front >= 1, min_sigma > 0, robust_k > 0, min_tracks >= 1")
 
@@ -399,6 +415,69 @@ def _robust_means(eta, sigma, label, n_groups, common, robust_k):
         inflate = max(1.0, chi2[g] / max(cnt[g] - 1, 1)) if cnt[g] > 1 else 1.0
         out[g] = np.sqrt(var * inflate)
     return est, out
+
+
+def moving_bodies(
+    label: np.ndarray,
+    n_obs: int,
+    eta_tracks: np.ndarray | None,
+    sigma_tracks: np.ndarray | None,
+    eta_expansion: np.ndarray,
+    sigma_expansion: np.ndarray,
+    eta_grid: np.ndarray,
+    sigma_grid: np.ndarray,
+    conf: ObstacleConfig,
+) -> np.ndarray:
+    """Obstacles whose tracks contradict the static world that their depth-grid members assume.
+
+    A grid member's η comes from the ego-motion alone (a static point), so on a body that moves by
+    itself (a pedestrian walking at a standing robot) hundreds of them outvote its few tracks. Two cues
+    measure the body's own motion: its tracks' depth-based η from their own trajectories and their
+    optical expansion, which uses no depth differencing at all. A body is moving when the two cues' inverse-
+    variance fusion differs from the grid's robust mean by more than ``conf.moving_k`` standard errors and
+    each cue alone by more than ``conf.moving_cue_k`` in the same direction (the cues and the grid each
+    with at least ``max(min_front, min_tracks)`` finite members): one cue alone is not enough (real depth
+    gives static outlier groups apparent speeds; the expansion of a small group is noisy).
+
+    Args:
+        label: (M + P,) obstacle per member (−1 = none): the M tracks first, then the P grid points.
+        n_obs: number of obstacles.
+        eta_tracks, sigma_tracks: (M,) the tracks' own depth-based η and its error (NaN = none); None:
+            only the expansion cue's test (a necessary condition, cheaper than the tracks' own motion).
+        eta_expansion, sigma_expansion: (M,) the tracks' expansion η and error (NaN = none).
+        eta_grid, sigma_grid: (P,) the grid points' static-world η and error.
+        conf: settings (``moving_k``, ``moving_cue_k``, ``depth_common``, ``expansion_common``,
+            ``robust_k``).
+
+    Returns:
+        (n_obs,) bool; all False when ``conf.moving_k`` is None.
+    """
+    if conf.moving_k is None or n_obs == 0:
+        return np.zeros(n_obs, bool)
+    need = max(conf.min_front, conf.min_tracks)
+    label = np.asarray(label, np.int64)
+    M = len(eta_expansion)
+
+    def cue(lab, e, s, common):
+        use = (lab >= 0) & np.isfinite(e) & np.isfinite(s) & (s > 0)
+        m, se = robust_means(e[use], s[use], lab[use], n_obs, common, conf.robust_k)
+        n = np.bincount(lab[use], minlength=n_obs)
+        return np.where(n >= need, m, np.nan), se
+
+    e_x, s_x = cue(label[:M], eta_expansion, sigma_expansion, conf.expansion_common)
+    e_s, s_s = cue(label[M:], eta_grid, sigma_grid, conf.depth_common)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d_x = e_x - e_s
+        moving = np.abs(d_x) > conf.moving_cue_k * np.hypot(s_x, s_s)
+        if eta_tracks is None:
+            return moving
+        e_t, s_t = cue(label[:M], eta_tracks, sigma_tracks, conf.depth_common)
+        w_t, w_x = 1.0 / s_t**2, 1.0 / s_x**2
+        e_f, s_f = (w_t * e_t + w_x * e_x) / (w_t + w_x), 1.0 / np.sqrt(w_t + w_x)
+        d_t, d_f = e_t - e_s, e_f - e_s
+        return (moving & (np.sign(d_t) == np.sign(d_x))
+                & (np.abs(d_f) > conf.moving_k * np.hypot(s_f, s_s))
+                & (np.abs(d_t) > conf.moving_cue_k * np.hypot(s_t, s_s)))  # fmt: skip
 
 
 @njit(cache=True, error_model="numpy")

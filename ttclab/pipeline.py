@@ -325,7 +325,7 @@ class _Runner:
             kept = dict(
                 i=i, ts_us=ts, uv=uv, depth_m=d_kp, frame=tf, window=win, sba=sba_res, decision=dec,
                 status=kp["status"].to_numpy(), ground_ids=ground_ids, matches=matches, record=rec,
-                window_frames=np.searchsorted(seq.ts_us, win.ts_us),
+                window_frames=np.searchsorted(seq.ts_us, win.ts_us), expansion=expansion, dense=dense,
             )  # fmt: skip
         return rec, kp, kept
 
@@ -583,7 +583,7 @@ def trace(conf: PipelineConfig, seq, frames=None) -> list[dict]:
         one dict per frame: i, ts_us, uv (N, 2) keypoints, depth_m (N,) their depth, frame (the
         tracker's ``TrackFrame``), window (``TrackWindow``), sba (``SBAResult`` | None), decision
         (``FrameDecision``), status (N,) per-keypoint ``Status``, ground_ids, matches, record (the
-        frames.csv row) and window_frames (W,) the sequence indices of the window's frames.
+        frames.csv row), window_frames (W,) the window's frame indices, expansion and dense (or None).
     """
     from ttclab.data import open_sequence
 

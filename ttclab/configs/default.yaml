@@ -55,6 +55,8 @@ decision:
     depth_rel_sigma: null          # the depth back-end's error model (ttclab.depth.relative_error): 0.1 for a
                                    # monocular network (simulated-monocular level 1), 0.02 for sensor depth
     min_tracks: 3                  # an obstacle is at least 3 tracks / depth points
+    moving_k: 3.0                  # a body whose tracks' own motion and expansion both contradict its depth-grid
+    moving_cue_k: 2.0              # points (static world) loses them: fused > 3 sigma, each cue > 2 sigma
     wide_primitive: front-mean     # a face across the path too: away from its front's mean CPA ("nearer-side":
                                    # an ablation whose gain on the tuning seeds did not hold on held-out ones)
   min_support: 1                   # (kth rule only: frame TTC = k-th smallest track TTC)
