@@ -26,8 +26,11 @@ fraction of frames with an estimate whose frame TTC (frames.csv ``min_ttc_s``) i
 mocap truth frame TTC (5th-percentile pixel TTC of Kinect depth + mocap ego-motion, static world:
 ``LabelConfig.frame_quantile=0.05``; target >= 80 %), and the median relative error of per-keypoint TTCs.
 
-Writes benchmarks/results/bench_accuracy.json (``_results.write_results``): one row per configuration,
-depth and label set with one sample per seed, plus the mean / std / totals as parameters.
+Writes benchmarks/results/bench_accuracy.json (``_results.write_results``; ``--name`` another name): one
+row per configuration, depth and label set with one sample per seed, plus the mean / std / totals as
+parameters. The README's tables come from two runs: the eval-quick set (``--quick --seeds 2 3``, every
+target row) and the full-length forest walk and stand-still scenes, whose events come late (``--seeds 2 3
+--presets forest stand-still --configs default default-no-moving --tum --name bench_accuracy_long``).
 """
 
 from __future__ import annotations
@@ -65,6 +68,11 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
         "default", {"decision.use_expansion": False}, "`default` without optical expansion"
     ),
     "default-no-dense": ("default", {"decision.dense_depth": False}, "`default` without dense depth"),
+    "default-no-moving": (
+        "default",
+        {"decision.obstacles.moving_k": None},
+        "`default` without the moving-body test (a body's depth-grid points always stay)",
+    ),
     "default-filter": (
         "default",
         {"decision.velocity_estimator": "filter"},
@@ -229,6 +237,8 @@ def main() -> None:
     ap.add_argument("--configs", nargs="+", default=DEFAULT_CONFIGS, help=f"of {sorted(VARIANTS)}")
     ap.add_argument("--depth", nargs="+", default=DEFAULT_DEPTHS, help="depth back-ends (synthetic runs)")
     ap.add_argument("--tum", nargs="*", default=DEFAULT_TUM, help="variants run on TUM (none: skip)")
+    ap.add_argument("--name", default="bench_accuracy",
+                    help="result file name (<name>.json; bench_accuracy_long: the full-length scenes)")
     add_out_argument(ap)
     args = ap.parse_args()
     for name in [*args.configs, *args.tum]:
@@ -275,7 +285,7 @@ def run_all(args: argparse.Namespace, work: Path) -> None:
     _print_synthetic(report)
     result_rows += tum_rows(args.tum, work)
     write_results(
-        "bench_accuracy", result_rows, repeats=len(args.seeds), out_dir=args.out,
+        args.name, result_rows, repeats=len(args.seeds), out_dir=args.out,
         meta={"note": "one sample per seed (deterministic: seeded scenes and depth noise); TUM rows: one run",
               "scene_set": scene_set, "seeds": list(args.seeds), "jobs": args.jobs},
     )  # fmt: skip

@@ -16,7 +16,8 @@
 # hybrid of both), SBA on/off, the confident alarm of the k-th-smallest rule (k, closing-speed lower bound),
 # and one row per estimator of the `default`: spatially distributed keypoints, LK continuation and young
 # tracks at close range, optical expansion, per-track Kalman filter vs window line, the obstacle rule vs the
-# k-th-smallest point TTC, dense static-world depth, edge-aware depth sampling and the ego-motion check.
+# k-th-smallest point TTC, dense static-world depth (and the moving-body test that takes a walking body out of
+# it), edge-aware depth sampling and the ego-motion check.
 # Precision, recall and action success per value, as plots and one table.
 # The default settings are small so the notebook runs in CI (< 5 min; the sweeps share the runs of identical configurations); `full=True` runs the real study.
 
@@ -50,6 +51,7 @@ translation_refinements: list = []  # SBA poses re-estimated from bearings, e.g.
 pose_refinements: list = []  # what the bearings refine, e.g. ["centres", "poses", "anchored"]; empty: no sweep
 wide_primitives: list = []  # primitive of a face across the path, e.g. ["front-mean", "nearer-side"]; empty: no sweep
 movers: list = []  # drop a rigid mover that carries the SBA (accurate depth only), e.g. [False, True]; empty: no sweep
+moving_ks: list = []  # moving bodies out of the depth grid: test threshold in σ, e.g. [None, 3.0] (None: off); empty: no sweep
 frames: int = 0  # frames per scene; 0: all (the wall reaches TTC < 1 s only after ~4 s)
 jobs: int = 2  # parallel processes for scene synthesis and runs
 fig_dir: str = ""  # figure folder; empty: $TTCLAB_FIGURES_DIR, else the repository's figures/
@@ -94,6 +96,7 @@ if full:
     translation_refinements = translation_refinements or [False, True]
     pose_refinements = pose_refinements or ["centres", "poses", "anchored"]
     movers = movers or [False, True]
+    moving_ks = moving_ks or [None, 3.0]
     wide_primitives = wide_primitives or ["front-mean", "nearer-side"]
     frames = 0
     specs = experiments.scene_specs("eval", seeds=(1, 2))  # scene sets: ttclab.experiments
@@ -136,6 +139,7 @@ sweeps = [
     # ... centres only (the SBA's rotations), rotations too, and anchored on the current frame's points
     ("reprojection.rotation+reprojection.anchor", [POSE_REFINEMENTS[p] for p in pose_refinements]),
     ("movers.enabled", movers),  # moving obstacles that carry most tracks: the SBA without them
+    ("decision.obstacles.moving_k", moving_ks),  # ... and bodies whose own motion the depth grid hides
     ("decision.obstacles.wide_primitive", wide_primitives),  # the side of a wall approached head-on
 ]
 tables = []

@@ -259,6 +259,27 @@ def render_accuracy_full(load: Callable[[str], dict]) -> str:
     return table(head, body, align) + "\n\n" + _spread_note(doc) + caption(doc)
 
 
+def render_accuracy_long(load: Callable[[str], dict]) -> str:
+    """README: the full-length scenes whose pedestrians come late (every configuration, depth, label set)."""
+    doc = load("bench_accuracy_long")
+    body = [
+        [
+            f"`{r['params']['config']}`",
+            _synthetic_data(r),
+            spread(r, "precision"),
+            spread(r, "recall"),
+            spread(r, "action_success"),
+            _obstacles(r),
+            _counts(r),
+        ]
+        for r in rows(doc, data="synthetic")
+    ]
+    head = ["configuration", "data", "precision", "recall", "action success", "obstacles",
+            "TP / FP / TN / FN"]  # fmt: skip
+    align = ["---", "---", ":-:", ":-:", ":-:", ":-:", ":-:"]
+    return table(head, body, align) + "\n\n" + _spread_note(doc) + caption(doc)
+
+
 def render_tum_keypoint(load: Callable[[str], dict]) -> str:
     """Per-keypoint TTC on TUM fr1/xyz (real) against Kinect depth + mocap."""
     doc = load("bench_accuracy")
@@ -543,6 +564,7 @@ RENDERERS: dict[str, Callable[[Callable[[str], dict]], str]] = {
     "backend_stages": render_backend_stages,
     "action_by_scene": render_action_by_scene,
     "accuracy_full": render_accuracy_full,
+    "accuracy_long": render_accuracy_long,
     "tum_keypoint": render_tum_keypoint,
     "sba": render_sba,
     "benchmarks": render_benchmarks,

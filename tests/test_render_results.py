@@ -156,6 +156,11 @@ def test_render_accuracy_tables_from_json(tmp_path):
     assert len(b) == 1 and "| 1 / 9 / 81 / 9 | 9 / 0 |" in b[0] and "0 of 3" in b[0]
     tum = render.render_text("<!-- results:tum_keypoint -->\n<!-- /results:tum_keypoint -->\n", load)
     assert "| cfg A (`default`) | 28.0 % | 1 234 | 4.25 s vs 3.33 s |" in tum
+    results.write_results("bench_accuracy_long", _accuracy_rows()[:3], repeats=1, out_dir=tmp_path)
+    long = render.render_text("<!-- results:accuracy_long -->\n<!-- /results:accuracy_long -->\n", load)
+    b = [ln for ln in long.splitlines() if ln.startswith("| `paper`")]
+    assert len(b) == 1 and b[0].endswith("| 0.10 | 0.10 | 0.10 | 0 of 3 | 1 / 9 / 81 / 9 |")
+    assert "true-motion labels" in b[0] and sum(ln.startswith("| `") for ln in long.splitlines()) == 3
 
 
 def test_render_backend_stages_as_shares_of_paper(tmp_path):
