@@ -472,8 +472,7 @@ def moving_bodies(
         if eta_tracks is None:
             return moving
         e_t, s_t = cue(label[:M], eta_tracks, sigma_tracks, conf.depth_common)
-        w_t, w_x = 1.0 / s_t**2, 1.0 / s_x**2
-        e_f, s_f = (w_t * e_t + w_x * e_x) / (w_t + w_x), 1.0 / np.sqrt(w_t + w_x)
+        e_f, s_f = fuse_inverse_ttc(e_t, s_t, e_x, s_x)  # where a cue is missing, its own test fails below
         d_t, d_f = e_t - e_s, e_f - e_s
         return (moving & (np.sign(d_t) == np.sign(d_x))
                 & (np.abs(d_f) > conf.moving_k * np.hypot(s_f, s_s))
