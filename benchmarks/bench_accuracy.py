@@ -73,6 +73,11 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
         {"decision.obstacles.moving_k": None},
         "`default` without the moving-body test (a body's depth-grid points always stay)",
     ),
+    "default-line-velocity": (
+        "default",
+        {"decision.ego_acceleration_k": None},
+        "`default` with the window-mean velocity (the camera's acceleration not removed)",
+    ),
     "default-filter": (
         "default",
         {"decision.velocity_estimator": "filter"},

@@ -34,6 +34,12 @@ from functools import partial
 import numpy as np
 from numba import njit
 
+from ttclab.ego_acceleration import (
+    ego_acceleration,
+    expansion_correction,
+    remove_acceleration,
+    slope_of_t_squared,
+)
 from ttclab.expansion import ExpansionConfig, ExpansionResult
 from ttclab.geometry import (
     GeometryConfig,
@@ -69,6 +75,7 @@ __all__ = [
     "select_frame_ttc",
     "track_trajectories",
     "ttc_for_window",
+    "window_acceleration",
 ]
 
 
@@ -117,6 +124,11 @@ class DecisionConfig:
         dense_max_rel_error: the dense candidates are used only when the ego closing speed is known to
             this relative standard error (far-only or few tracks leave the camera's translation poorly
             determined, and every dense point would inherit the error).
+        ego_acceleration_k: with ``frame="current"`` and the SBA, the camera's acceleration over the window
+            (a quadratic fit of the BA's camera centres, each axis kept where it exceeds this many
+            standard errors) is removed from every relative trajectory before the line fit, so velocities
+            and TTCs are those of now, not of the window's middle (:mod:`ttclab.ego_acceleration`); None
+            = the line alone (the paper).
         sba: solver settings used when ``ttc_for_window`` has to run the BA itself.
     """
 
@@ -138,6 +150,7 @@ class DecisionConfig:
     dense_depth: bool = False
     dense_stride_frac: float = 0.025
     dense_max_rel_error: float = 0.3
+    ego_acceleration_k: float | None = None
     sba: SBAConfig = field(default_factory=SBAConfig)
 
     def __post_init__(self) -> None:
@@ -152,6 +165,10 @@ class DecisionConfig:
             )
         if self.min_samples < 2:
             raise ValueError(f"DecisionConfig.min_samples must be >= 2, got {self.min_samples}")
+        if self.ego_acceleration_k is not None and not self.ego_acceleration_k >= 0:
+            raise ValueError(
+                f"DecisionConfig.ego_acceleration_k must be >= 0 or None, got {self.ego_acceleration_k}"
+            )
         if self.min_support < 1:
             raise ValueError(f"DecisionConfig.min_support must be >= 1, got {self.min_support}")
         if self.velocity_estimator not in ("window", "filter"):
@@ -306,16 +323,38 @@ def ttc_for_window(
         ba_outlier = ~sba.inliers
         if conf.lifting == "static-landmark" or not conf.use_ba_outliers:
             status[ba_outlier] = Status.BA_OUTLIER
-        r = _trajectories(window, sba, conf.lifting, conf.frame)
+        accel = window_acceleration(window, sba, conf)
+        r = _trajectories(window, sba, conf.lifting, conf.frame, accel)
     else:
         sba = None
         ba_outlier = np.zeros(M, bool)
         r = window.points_cam
-    return _track_decisions(window, conf, r, status, exclude, sba, ba_outlier)[0]
+        accel = None
+    return _track_decisions(window, conf, r, status, exclude, sba, ba_outlier, accel)[0]
 
 
-def _trajectories(window: TrackWindow, sba: SBAResult, lifting: str, frame: str) -> np.ndarray:
-    """(M, W, 3) relative trajectories of the tracks for ``lifting`` and ``frame`` (module docstring)."""
+def window_acceleration(
+    window: TrackWindow, sba: SBAResult, conf: DecisionConfig
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The camera's significant acceleration term (q, se) in the current axes
+    (:func:`ttclab.ego_acceleration.ego_acceleration`), or None when off, not significant or not defined."""
+    if conf.ego_acceleration_k is None or conf.frame != "current" or sba is None or not sba.ok:
+        return None
+    q, se = ego_acceleration(window.t_s, sba.t, sba.R[-1], conf.ego_acceleration_k)
+    return (q, se) if q.any() else None
+
+
+def _trajectories(
+    window: TrackWindow, sba: SBAResult, lifting: str, frame: str,
+    accel: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """(M, W, 3) relative trajectories of the tracks for ``lifting`` and ``frame`` (module docstring);
+    ``accel``: the camera's acceleration term removed from them (:func:`window_acceleration`)."""
+    r = _trajectories_of(window, sba, lifting, frame)
+    return r if accel is None else remove_acceleration(r, window.t_s, accel[0])
+
+
+def _trajectories_of(window: TrackWindow, sba: SBAResult, lifting: str, frame: str) -> np.ndarray:
     if lifting == "per-observation":
         if frame == "current":
             return relative_trajectories(window.points_cam, sba.s, sba.R)
@@ -429,6 +468,7 @@ def _track_decisions(
     exclude: np.ndarray | None,
     sba: SBAResult | None,
     ba_outlier: np.ndarray,
+    accel: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[FrameDecision, np.ndarray]:
     """The per-track part of :func:`ttc_for_window` on given trajectories, and the frame decision.
 
@@ -439,6 +479,8 @@ def _track_decisions(
         status: (M,) initial statuses (IN_BA, or BA_OUTLIER for tracks to skip); updated in place.
         exclude: optional (M,) bool, GROUND tracks.
         sba, ba_outlier: recorded in the decision.
+        accel: the acceleration term removed from ``r`` and its standard error: its error is added to
+            each velocity's standard error (the kth rule's confidence bound uses the line's alone).
 
     Returns:
         (the decision, (M,) bool tracks without a velocity estimate).
@@ -458,6 +500,9 @@ def _track_decisions(
         np.ascontiguousarray(mask), status, usable, conf.min_samples, conf.velocity_confidence_k,
         conf.min_closing_mps, geo.cpa_max_m, geo.depth_cap_m,
     )  # fmt: skip
+    if accel is not None:
+        lever = slope_of_t_squared(window.t_s, mask)
+        se = np.sqrt(se**2 + (lever[:, None] * accel[1][None, :]) ** 2)
     ttc_out = np.where(novel, np.nan, ttc)
     if novel.all():
         return no_estimate(window, "no track with a velocity estimate", status, sba), novel
@@ -502,13 +547,14 @@ def hybrid_ttc_for_window(
     if not conf.use_sba or conf.lifting != "per-observation" or M == 0 or window.n_frames < 2 or not sba.ok:
         return _two_pass(window, conf, sba, exclude)
     inlier = np.asarray(sba.inliers, bool)
-    own = _trajectories(window, sba, conf.lifting, conf.frame)
-    static = _trajectories(window, sba, "static-landmark", conf.frame)
+    accel = window_acceleration(window, sba, conf)
+    own = _trajectories(window, sba, conf.lifting, conf.frame, accel)
+    static = _trajectories(window, sba, "static-landmark", conf.frame, accel)
     r = np.where(inlier[:, None, None], static, own)
     status = np.full(M, Status.IN_BA, np.int8)
     if not conf.use_ba_outliers:
         status[~inlier] = Status.BA_OUTLIER
-    dec, novel = _track_decisions(window, conf, r, status, exclude, sba, ~inlier)
+    dec, novel = _track_decisions(window, conf, r, status, exclude, sba, ~inlier, accel)
     if not (inlier & ~novel).any():  # the static-landmark pass has no estimate: the own-lifting pass decides
         return ttc_for_window(window, conf, sba, exclude)
     if not (~inlier & ~novel).any():
@@ -605,6 +651,12 @@ def decide_frame(
     ego velocity (3,), its error (3,)) static-world candidates from the depth map (``dconf.dense_depth``).
     """
     exclude = np.isin(win.track_ids, ground_ids) if len(ground_ids) else None
+    accel = window_acceleration(win, sba_res, dconf) if sba_res is not None and dconf.use_sba else None
+    if accel is not None and expansion is not None:  # the expansion lags like the depth trajectories
+        d_eta, d_se = expansion_correction(win.t_s, np.isfinite(win.uv[..., 0]), win.depth_m[:, -1],
+                                           accel[0][2], accel[1][2])  # fmt: skip
+        expansion = replace(expansion, inv_ttc=expansion.inv_ttc + d_eta,
+                            sigma=np.sqrt(expansion.sigma**2 + d_se**2))  # fmt: skip
     if hybrid and sba_res is not None and sba_res.ok:
         dec = hybrid_ttc_for_window(win, dconf, sba_res, exclude)
     else:

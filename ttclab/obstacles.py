@@ -173,13 +173,19 @@ class Obstacles:
         return len(self.inv_ttc)
 
 
-def ego_velocity(t_s: np.ndarray, centres: np.ndarray, R_now: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def ego_velocity(
+    t_s: np.ndarray, centres: np.ndarray, R_now: np.ndarray,
+    accel: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Velocity of the static world relative to the camera, in the current camera's axes, and its error.
 
     Args:
         t_s: (W,) window times (s, ≤ 0).
         centres: (W, 3) camera centres in the bundle adjustment's world frame.
         R_now: (3, 3) current camera-to-world rotation.
+        accel: optional (q (3,), se (3,)) acceleration term in the current axes
+            (``ttclab.ego_acceleration``): removed from the centres first, so v is the velocity now; its
+            error is added to se.
 
     Returns:
         (v (3,), se (3,)): v = −R_nᵀ ċ with ċ the least-squares slope of the centres over time; se its
@@ -187,6 +193,9 @@ def ego_velocity(t_s: np.ndarray, centres: np.ndarray, R_now: np.ndarray) -> tup
     """
     t = np.asarray(t_s, np.float64)
     c = np.asarray(centres, np.float64)
+    R = np.asarray(R_now, np.float64)
+    if accel is not None:
+        c = c - (t * t)[:, None] * (R @ np.asarray(accel[0], np.float64))[None, :]
     dt = t - t.mean()
     sxx = float(np.sum(dt**2))
     if len(t) < 2 or sxx <= 0:
@@ -194,8 +203,10 @@ def ego_velocity(t_s: np.ndarray, centres: np.ndarray, R_now: np.ndarray) -> tup
     cd = dt @ (c - c.mean(axis=0)) / sxx
     resid = c - c.mean(axis=0) - np.outer(dt, cd)
     se = np.sqrt(np.sum(resid**2, axis=0) / (len(t) - 2) / sxx) if len(t) > 2 else np.full(3, np.nan)
-    R = np.asarray(R_now, np.float64)
-    return -R.T @ cd, np.abs(R.T) @ se
+    se = np.abs(R.T) @ se
+    if accel is not None:
+        se = np.sqrt(se**2 + (float(dt @ (t * t)) / sxx * np.asarray(accel[1], np.float64)) ** 2)
+    return -R.T @ cd, se
 
 
 def dense_candidates(
@@ -212,6 +223,7 @@ def dense_candidates(
     max_rel_error: float,
     movers: np.ndarray | None = None,
     link: tuple[float, float] = (0.3, 0.1),
+    accel: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """Static-world candidates from a grid of depth-map pixels, moving by the camera's ego-motion.
 
@@ -226,6 +238,7 @@ def dense_candidates(
         movers: optional (K, 3) current positions of tracks found to move on their own
             (``ttclab.movers``): depth points closer to one than ``link[0] + link[1] · z`` are left out
             (they move with it, not with the ego-motion).
+        accel: the camera's acceleration term (:func:`ego_velocity`): the ego velocity is that of now.
 
     Returns:
         (points (P', 3), ego velocity (3,), its standard error (3,)) or None.
@@ -233,7 +246,7 @@ def dense_candidates(
     from ttclab.geometry import lift_pixels
     from ttclab.traversable import is_ground
 
-    v, se = ego_velocity(t_s, centres, R_now)
+    v, se = ego_velocity(t_s, centres, R_now, accel)
     if not np.isfinite(v).all() or not np.isfinite(se).all():
         return None
     if se[2] > max_rel_error * max(abs(v[2]), 0.2):  # (a robot at rest: within 0.2 m/s · max_rel_error)

@@ -33,7 +33,7 @@ from tqdm.auto import tqdm
 from ttclab import __version__
 from ttclab.caches import FeatureCache, depth_backend, sequence_identity
 from ttclab.config import PipelineConfig
-from ttclab.decision import decide_frame, no_estimate
+from ttclab.decision import decide_frame, no_estimate, window_acceleration
 from ttclab.depth import relative_error
 from ttclab.egomotion import check_rotation, relative_rotation
 from ttclab.expansion import optical_expansion
@@ -344,7 +344,7 @@ class _Runner:
             depth, self._dense_uv, self.K, self.dist, self.conf.tracking.depth_cap_m, plane, self.conf.ground,
             win.t_s, sba_res.t, sba_res.R[-1], self.conf.decision.dense_max_rel_error,
             movers[np.isfinite(movers).all(axis=1)], (oc.link_m, oc.link_rel),
-        )  # fmt: skip
+            window_acceleration(win, sba_res, self.conf.decision))  # fmt: skip
 
     def _fit_ground(self, depth: np.ndarray):
         from ttclab.geometry import lift_pixels

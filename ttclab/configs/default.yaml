@@ -49,6 +49,8 @@ decision:
   dense_depth: true                # every pixel of a coarse depth grid is a static-world candidate
   dense_max_rel_error: 0.3         # ... when the ego closing speed is known to 30 % (and 0.1 m/s)
   velocity_estimator: window       # least-squares line over the window ("filter": per-track Kalman, an ablation)
+  ego_acceleration_k: 4.0          # the camera's acceleration (quadratic fit of the SBA centres, kept where > 4 sigma)
+                                   # is removed before the line fit: velocities of now, not of the window's middle
   obstacles:
     alarm_probability: 0.5         # alarm when P(TTC < 1 s) of the most threatening obstacle exceeds this;
                                    # the highest F1 on the tuning scenes at >= 0.5 (benchmarks/bench_alarm_probability.py)
