@@ -78,6 +78,11 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
         {"decision.ego_acceleration_k": None},
         "`default` with the window-mean velocity (the camera's acceleration not removed)",
     ),
+    "default-no-depth-time": (
+        "default",
+        {"decision.depth_time_model": False},
+        "`default` taking sensor depth of moving objects as of the frame time (no depth-time model)",
+    ),
     "default-filter": (
         "default",
         {"decision.velocity_estimator": "filter"},

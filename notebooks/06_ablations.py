@@ -53,6 +53,7 @@ wide_primitives: list = []  # primitive of a face across the path, e.g. ["front-
 movers: list = []  # drop a rigid mover that carries the SBA (accurate depth only), e.g. [False, True]; empty: no sweep
 moving_ks: list = []  # moving bodies out of the depth grid: test threshold in σ, e.g. [None, 3.0] (None: off); empty: no sweep
 ego_acceleration_ks: list = []  # camera acceleration removed where > k σ, e.g. [None, 4.0] (None: the line); empty: no sweep
+depth_time_models: list = []  # sensor depth of moving objects moved to the frame times, e.g. [False, True]; empty: no sweep
 frames: int = 0  # frames per scene; 0: all (the wall reaches TTC < 1 s only after ~4 s)
 jobs: int = 2  # parallel processes for scene synthesis and runs
 fig_dir: str = ""  # figure folder; empty: $TTCLAB_FIGURES_DIR, else the repository's figures/
@@ -99,6 +100,7 @@ if full:
     movers = movers or [False, True]
     moving_ks = moving_ks or [None, 3.0]
     ego_acceleration_ks = ego_acceleration_ks or [None, 4.0]
+    depth_time_models = depth_time_models or [False, True]
     wide_primitives = wide_primitives or ["front-mean", "nearer-side"]
     frames = 0
     specs = experiments.scene_specs("eval", seeds=(1, 2))  # scene sets: ttclab.experiments
@@ -134,6 +136,7 @@ sweeps = [
     ("decision.use_expansion", expansion),  # optical expansion
     ("decision.velocity_estimator", velocity_estimators),  # whole-life Kalman filter vs window line
     ("decision.ego_acceleration_k", ego_acceleration_ks),  # ... and the velocity of now while speeding up / braking
+    ("decision.depth_time_model", depth_time_models),  # ... and of movers whose 10 Hz sensor depth is older
     ("decision.alarm_rule", alarm_rules),  # obstacles, not points
     ("decision.dense_depth", dense_depth),  # static-world TTC of every depth-grid pixel
     ("depth_sample", depth_samples),  # real rotation: depth edges ...

@@ -621,6 +621,25 @@ def test_sensor_m3ed_layout_matches_truth_except_moving_objects(crossing_seq):
     assert mover.loc["all", "abs_rel"] > 1.5 * s_all["abs_rel"]
 
 
+def test_moving_content_offset_is_the_depth_frame_time(crossing_seq, tmp_path):
+    """Sensor depth on the M3ED layout is a 10 Hz depth frame moved to the RGB time: what moves on its own
+    is where it was at that frame's time. A network (here the simulated one, from the frame's own truth)
+    sees the frame itself; the cache reports its inner back-end's offset."""
+    from dataclasses import replace
+
+    from ttclab.depth.base import CacheConfig, DepthConfig
+
+    seq = crossing_seq
+    frames = range(0, len(seq), 7)
+    sensor = make_depth_backend("sensor")
+    offsets = [sensor.moving_content_offset_us(seq, i) for i in frames]
+    assert offsets == [seq.nearest_depth(i)[1] for i in frames] and any(offsets)
+    mono = make_depth_backend("simulated-monocular")
+    assert all(mono.moving_content_offset_us(seq, i) == 0 for i in frames)
+    conf = replace(DepthConfig(), cache=CacheConfig(path=str(tmp_path), inner="sensor", key="k", write=True))
+    assert [make_depth_backend("cache", conf).moving_content_offset_us(seq, i) for i in frames] == offsets
+
+
 def test_cache_entry_of_wrong_shape_is_a_clear_error(tmp_path):
     seq = FakeSeq(edge_scene(12, 16))
     DepthCache(tmp_path).write("fake", "counting", int(seq.ts_us[0]), np.ones((5, 5), np.float32))

@@ -96,6 +96,8 @@ def test_preset_values_pinned():
     assert d.decision.alarm_rule == "obstacle" and d.decision.use_expansion and d.decision.dense_depth
     assert (d.decision.obstacles.alarm_probability, d.decision.obstacles.min_tracks) == (0.5, 3)
     assert d.decision.obstacles.wide_primitive == "front-mean"
+    assert (d.decision.ego_acceleration_k, d.decision.depth_time_model) == (4.0, True)
+    assert (p.decision.ego_acceleration_k, p.decision.depth_time_model) == (None, False)
     assert (d.depth_sample, d.egomotion_check, d.hybrid_lifting) == ("edge-aware", True, True)
     assert d.features.match_lags == (1, 2) and d.tracking.max_lag == 2 and d.match_filter and d.ground.enabled
     assert d.features.lk_continuation and not p.features.lk_continuation
@@ -268,6 +270,24 @@ def test_dask_executor_matches_serial(wall, tmp_path, cache_dir):
     pd.testing.assert_frame_equal(r1.table3, r2.table3)
     for a, b in zip(serial, dask_runs):
         pd.testing.assert_frame_equal(_frames_wo_timing(a), _frames_wo_timing(b))
+
+
+def test_window_carries_the_depth_times_of_the_sensor_depth(wall, cache_dir):
+    """With the depth-time model, every window knows when its frames' sensor depth (a 10 Hz depth frame
+    moved to the RGB time) was measured; a back-end that sees the frame itself has none to tell."""
+    from ttclab.data import open_sequence
+
+    seq = open_sequence(wall)
+    conf = PipelineConfig.preset("default", depth="sensor", progress=False, cache_dir=str(cache_dir))
+    out = pipeline.trace(conf, seq, frames=range(8))
+    win = out[-1]["window"]
+    frames = out[-1]["window_frames"]
+    np.testing.assert_allclose(win.depth_offset_s, [seq.nearest_depth(int(j))[1] * 1e-6 for j in frames])
+    assert np.any(win.depth_offset_s != 0)
+    mono = pipeline.trace(conf.replace(depth="simulated-monocular"), seq, frames=range(8))
+    assert not np.any(mono[-1]["window"].depth_offset_s)
+    off = conf.replace(**{"decision.depth_time_model": False})
+    assert pipeline.trace(off, seq, frames=range(8))[-1]["window"].depth_offset_s is None
 
 
 def test_bad_inputs(tmp_path):

@@ -34,6 +34,7 @@ from functools import partial
 import numpy as np
 from numba import njit
 
+from ttclab.depth_sync import correct_stale_depth
 from ttclab.ego_acceleration import (
     ego_acceleration,
     expansion_correction,
@@ -52,6 +53,7 @@ from ttclab.geometry import (
 from ttclab.obstacles import (
     ObstacleConfig,
     Obstacles,
+    ego_velocity,
     fuse_inverse_ttc,
     group_obstacles,
     inverse_ttc_from_depth,
@@ -124,6 +126,10 @@ class DecisionConfig:
         dense_max_rel_error: the dense candidates are used only when the ego closing speed is known to
             this relative standard error (far-only or few tracks leave the camera's translation poorly
             determined, and every dense point would inherit the error).
+        depth_time_model: with per-observation lifting, ``frame="current"`` and the SBA, samples whose depth
+            of what moves on its own was measured at another time than the frame (``TrackWindow.
+            depth_offset_s``: a 10 Hz LiDAR moved to the frame time as a static world) are moved to the
+            frame times before the line fit (``ttclab.depth_sync.correct_stale_depth``).
         ego_acceleration_k: with ``frame="current"`` and the SBA, the camera's acceleration over the window
             (a quadratic fit of the BA's camera centres, each axis kept where it exceeds this many
             standard errors) is removed from every relative trajectory before the line fit, so velocities
@@ -151,6 +157,7 @@ class DecisionConfig:
     dense_stride_frac: float = 0.025
     dense_max_rel_error: float = 0.3
     ego_acceleration_k: float | None = None
+    depth_time_model: bool = False
     sba: SBAConfig = field(default_factory=SBAConfig)
 
     def __post_init__(self) -> None:
@@ -324,13 +331,19 @@ def ttc_for_window(
         if conf.lifting == "static-landmark" or not conf.use_ba_outliers:
             status[ba_outlier] = Status.BA_OUTLIER
         accel = window_acceleration(window, sba, conf)
-        r = _trajectories(window, sba, conf.lifting, conf.frame, accel)
+        r = _trajectories(window, sba, conf.lifting, conf.frame, accel, _stale_depth(window, conf))
     else:
         sba = None
         ba_outlier = np.zeros(M, bool)
         r = window.points_cam
         accel = None
     return _track_decisions(window, conf, r, status, exclude, sba, ba_outlier, accel)[0]
+
+
+def _stale_depth(window: TrackWindow, conf: DecisionConfig) -> bool:
+    """Whether the window's depth of moving content was measured at other times (``depth_time_model``)."""
+    off = window.depth_offset_s
+    return bool(conf.depth_time_model and off is not None and np.any(np.asarray(off) != 0))
 
 
 def window_acceleration(
@@ -346,12 +359,18 @@ def window_acceleration(
 
 def _trajectories(
     window: TrackWindow, sba: SBAResult, lifting: str, frame: str,
-    accel: tuple[np.ndarray, np.ndarray] | None = None,
+    accel: tuple[np.ndarray, np.ndarray] | None = None, stale: bool = False,
 ) -> np.ndarray:
     """(M, W, 3) relative trajectories of the tracks for ``lifting`` and ``frame`` (module docstring);
-    ``accel``: the camera's acceleration term removed from them (:func:`window_acceleration`)."""
+    ``accel``: the camera's acceleration term removed from them (:func:`window_acceleration`); ``stale``:
+    per-observation samples moved from their depth times to the frame times (:func:`_stale_depth`)."""
     r = _trajectories_of(window, sba, lifting, frame)
-    return r if accel is None else remove_acceleration(r, window.t_s, accel[0])
+    r = r if accel is None else remove_acceleration(r, window.t_s, accel[0])
+    if stale and lifting == "per-observation" and frame == "current":
+        v_static = ego_velocity(window.t_s, sba.t, sba.R[-1], accel)[0]
+        if np.isfinite(v_static).all():
+            r = correct_stale_depth(r, window.mask, window.t_s, window.depth_offset_s, v_static)
+    return r
 
 
 def _trajectories_of(window: TrackWindow, sba: SBAResult, lifting: str, frame: str) -> np.ndarray:
@@ -548,7 +567,7 @@ def hybrid_ttc_for_window(
         return _two_pass(window, conf, sba, exclude)
     inlier = np.asarray(sba.inliers, bool)
     accel = window_acceleration(window, sba, conf)
-    own = _trajectories(window, sba, conf.lifting, conf.frame, accel)
+    own = _trajectories(window, sba, conf.lifting, conf.frame, accel, _stale_depth(window, conf))
     static = _trajectories(window, sba, "static-landmark", conf.frame, accel)
     r = np.where(inlier[:, None, None], static, own)
     status = np.full(M, Status.IN_BA, np.int8)
@@ -651,7 +670,7 @@ def decide_frame(
     ego velocity (3,), its error (3,)) static-world candidates from the depth map (``dconf.dense_depth``).
     """
     exclude = np.isin(win.track_ids, ground_ids) if len(ground_ids) else None
-    accel = window_acceleration(win, sba_res, dconf) if sba_res is not None and dconf.use_sba else None
+    accel = window_acceleration(win, sba_res, dconf) if dconf.use_sba else None
     if accel is not None and expansion is not None:  # the expansion lags like the depth trajectories
         d_eta, d_se = expansion_correction(win.t_s, np.isfinite(win.uv[..., 0]), win.depth_m[:, -1],
                                            accel[0][2], accel[1][2])  # fmt: skip

@@ -19,7 +19,17 @@ sign on 7 of 37 fr1/xyz frames (two RGB frames share a depth frame); TUM's one-t
 not, but gives more alarms (16), for the same reason. Use this module as an option on top of edge-aware
 sampling, not instead of it.
 
-This module is the data-agnostic part of the fix: the time offset comes from the sequence
+M3ED and the synthetic scenes have the opposite problem. Their depth (LiDAR, 10 Hz) is moved from the
+nearest depth frame to the RGB frame's time with the ground-truth poses, assuming a static world (``sensor``
+back-end): exact for the static world, but what moves on its own is where it was at the depth frame's
+time, up to ±50 ms earlier or later (``DepthBackend.moving_content_offset_us``). A pedestrian closing at
+1.3 m/s is then up to 6.5 cm off in depth, with an offset that cycles with the RGB / depth phase: its
+window velocity flickers. :func:`correct_stale_depth` models it: a sample of frame k measured at t_k + o_k is
+r̃_k = r_k + β_k (v_z − v_s,z) o_k (β_k its ray, scaled to unit z; v the track's relative velocity, v_s the
+static world's, so v − v_s is the track's own motion), hence r̃_z,k + v_s,z o_k = r_z(0) + v_z (t_k + o_k)
+is a line in the depth times: its slope is v_z, which then takes the offset out of every sample.
+
+This module is the data-agnostic part of the TUM fix: the time offset comes from the sequence
 (:func:`depth_time_offset_us`), the previous positions from the front-end's lag-1 matches
 (:func:`matched_previous`).
 """
@@ -28,7 +38,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["depth_time_offset_us", "keypoints_at_time", "matched_previous"]
+__all__ = ["correct_stale_depth", "depth_time_offset_us", "keypoints_at_time", "matched_previous"]
 
 
 def depth_time_offset_us(seq, i: int, max_offset_us: int | None = None) -> int:
@@ -110,3 +120,38 @@ def keypoints_at_time(
     shift = (uv_cur - uv_prev) * ((int(ts_target_us) - int(ts_cur_us)) / dt_frame)
     ok = np.isfinite(shift).all(axis=1) & (np.linalg.norm(np.nan_to_num(shift), axis=1) <= max_shift_px)
     return np.where(ok[:, None], uv_cur + np.nan_to_num(shift), uv_cur)
+
+
+def correct_stale_depth(
+    r: np.ndarray, mask: np.ndarray, t_s: np.ndarray, offset_s: np.ndarray, v_static: np.ndarray
+) -> np.ndarray:
+    """Relative trajectories whose depth was measured at other times, moved to the frame times.
+
+    Args:
+        r: (M, W, 3) per-observation relative trajectories (current camera axes, metres).
+        mask: (M, W) valid samples.
+        t_s: (W,) frame times (s, ≤ 0).
+        offset_s: (W,) depth time minus frame time of each frame (s).
+        v_static: (3,) relative velocity of the static world in the same axes (m/s).
+
+    Returns:
+        (M, W, 3) corrected trajectories (module docstring); a track with fewer than two samples, or with
+        all of them from one depth frame, is returned as it is.
+    """
+    r = np.asarray(r, np.float64)
+    m = np.asarray(mask, bool) & np.isfinite(r).all(axis=2)
+    o = np.asarray(offset_s, np.float64)[None, :]
+    tau = np.asarray(t_s, np.float64)[None, :] + o
+    y = r[..., 2] + float(v_static[2]) * o
+    n = m.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        tm = np.where(m, tau, 0.0).sum(axis=1) / n
+        ym = np.where(m, y, 0.0).sum(axis=1) / n
+        d = np.where(m, tau - tm[:, None], 0.0)
+        sxx = np.sum(d * d, axis=1)
+        v_z = np.sum(d * np.where(m, y - ym[:, None], 0.0), axis=1) / sxx
+        # two frames that share a depth frame share its time: at least two depth frames (spread ≫ 1 ms)
+        own = np.where((n >= 2) & (sxx > 1e-6), v_z - float(v_static[2]), 0.0)  # (M,) own closing rate
+        ray = r / r[..., 2:3]
+    shift = np.where(m[..., None], ray * (own[:, None] * o)[..., None], 0.0)
+    return r - shift

@@ -228,17 +228,9 @@ class _Runner:
         matches = match_to_history(self.frontend, state.history, feats, self.lags)
         if conf.match_filter:
             tol = conf.match_filter_px * self.image_size[0] / 320.0
-            matches = {
-                lag: filter_matches_motion(
-                    state.history[-lag].keypoints,
-                    feats.keypoints,
-                    pr,
-                    conf.match_filter_k,
-                    tol,
-                    conf.match_filter_rel,
-                )
-                for lag, pr in matches.items()
-            }
+            matches = {lag: filter_matches_motion(state.history[-lag].keypoints, feats.keypoints, pr,
+                                                  conf.match_filter_k, tol, conf.match_filter_rel)
+                       for lag, pr in matches.items()}  # fmt: skip
         ms["match"] = (time.perf_counter() - t) * 1e3
 
         t = time.perf_counter()
@@ -246,6 +238,9 @@ class _Runner:
         d_kp = sample_depth(depth, uv, conf.depth_sample)
         tf = state.tracker.update(ts, uv, d_kp, matches, self.K, self.dist)
         win = state.tracker.window()
+        if conf.decision.depth_time_model:  # when the depth of what moves on its own was measured
+            off = [self.depth.moving_content_offset_us(seq, j) for j in np.searchsorted(seq.ts_us, win.ts_us)]
+            win = dataclasses.replace(win, depth_offset_s=1e-6 * np.asarray(off, np.float64))
         ms["track"] = (time.perf_counter() - t) * 1e3
 
         # traversable ground: plane fitted to the predicted depth of the lower image (fails open: None)

@@ -133,9 +133,7 @@ class TrackingConfig:
                 f"got {self.min_observations}"
             )
         if self.min_age is not None and not 2 <= self.min_age <= self.window:
-            raise ValueError(
-                f"TrackingConfig.min_age must be in [2, window={self.window}], got {self.min_age}"
-            )
+            raise ValueError(f"TrackingConfig.min_age must be in [2, {self.window}], got {self.min_age}")
 
     @property
     def required_observations(self) -> int:
@@ -178,6 +176,7 @@ class TrackWindow:
         mask: (M, W) bool, valid 3D observations (observed, depth valid and within the cap).
         other_track_ids: (P,) ids of the current frame's tracks that are not eligible.
         other_status: (P,) their statuses (TOO_SHORT, NEW, REINITIALISED, BEYOND_DEPTH_CAP, ...).
+        depth_offset_s: (W,) depth time of what moves on its own minus the frame time (s), or None (the same).
     """
 
     ts_us: np.ndarray
@@ -188,6 +187,7 @@ class TrackWindow:
     mask: np.ndarray
     other_track_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     other_status: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
+    depth_offset_s: np.ndarray | None = None
 
     @property
     def n_tracks(self) -> int:

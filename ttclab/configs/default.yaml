@@ -51,6 +51,8 @@ decision:
   velocity_estimator: window       # least-squares line over the window ("filter": per-track Kalman, an ablation)
   ego_acceleration_k: 4.0          # the camera's acceleration (quadratic fit of the SBA centres, kept where > 4 sigma)
                                    # is removed before the line fit: velocities of now, not of the window's middle
+  depth_time_model: true           # a 10 Hz depth frame moved to the RGB time shows what moves on its own where it was
+                                   # then: such samples are moved to the frame times (ttclab.depth_sync)
   obstacles:
     alarm_probability: 0.5         # alarm when P(TTC < 1 s) of the most threatening obstacle exceeds this;
                                    # the highest F1 on the tuning scenes at >= 0.5 (benchmarks/bench_alarm_probability.py)

@@ -474,6 +474,12 @@ class DepthBackend:
     def _predict(self, seq, i: int) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def moving_content_offset_us(self, seq, i: int) -> int:
+        """When the depth of what moves on its own was measured, relative to RGB frame i (µs; 0 = at the
+        frame time, as for a network that sees the frame itself). A back-end that moves an older depth frame
+        to the frame time with the camera poses (static world) overrides it."""
+        return 0
+
     def config_dict(self) -> dict:
         """The options that determine this back-end's output (stored beside cached maps)."""
         return {"name": self.name}

@@ -122,6 +122,9 @@ class CachedDepth(DepthBackend):
     def config_dict(self) -> dict:
         return self.inner.config_dict() if self.inner is not None else {"name": self.key}
 
+    def moving_content_offset_us(self, seq, i: int) -> int:
+        return self.inner.moving_content_offset_us(seq, i) if self.inner is not None else 0
+
     def _predict(self, seq, i: int) -> np.ndarray:
         ts = int(seq.ts_us[i])
         if self.store.has(seq.name, self.key, ts):

@@ -46,6 +46,14 @@ class SensorDepth(DepthBackend):
         depth = splat_depth(pts, seq.K, seq.dist, (h, w))
         return fill_small_holes(depth, sc.fill_holes_px, sc.fill_min_neighbours)
 
+    def moving_content_offset_us(self, seq, i: int) -> int:
+        """M3ED / synthetic: the used depth frame's time minus the RGB frame's (its static world is moved to
+        the RGB time, what moves on its own is where it was then); TUM: 0 (``ttclab.depth_sync``)."""
+        if seq.kind == "tum" or not getattr(seq, "has_depth_gt", False):
+            return 0
+        _, dt_us = seq.nearest_depth(i)
+        return int(dt_us) if abs(int(dt_us)) <= self.conf.sensor.max_offset_us else 0
+
     @staticmethod
     def _tum(seq, i: int, hw: tuple[int, int], sc: SensorDepthConfig) -> np.ndarray:
         depth_ts = np.asarray(seq.depth_ts_us, dtype=np.int64)

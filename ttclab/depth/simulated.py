@@ -46,6 +46,13 @@ class SimulatedMonocularDepth(DepthBackend):
             return np.asarray(truth.rgb_depth_m(i), dtype=np.float32)
         return self._sensor.predict(seq, i)
 
+    def moving_content_offset_us(self, seq, i: int) -> int:
+        """That of the sensor depth it starts from (0 on synthetic scenes: their truth is of the frame)."""
+        truth = getattr(seq, "truth", None)
+        if truth is not None and self.conf.simulated.source in ("auto", "truth"):
+            return 0
+        return self._sensor.moving_content_offset_us(seq, i)
+
     def _content_seed(self, seq) -> int:
         """An integer of the sequence's content identity (``ttclab.data.content_digest``: the same data
         under any folder or file name gives the same noise), computed once per sequence. Objects that are
