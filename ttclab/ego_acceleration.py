@@ -25,6 +25,7 @@ is kept. The correction's own error enters each velocity's standard error (:func
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 __all__ = ["ego_acceleration", "expansion_correction", "remove_acceleration", "slope_of_t_squared"]
 
@@ -45,27 +46,51 @@ def ego_acceleration(
         (q (3,), se (3,)): q = R_nᵀ c₂ (m/s², half the acceleration; 0 where not significant) and its
         standard error (0 where q is 0). Zeros with fewer than 4 frames (no residual to judge a quadratic).
     """
-    t = np.asarray(t_s, np.float64).reshape(-1)
-    c = np.asarray(centres, np.float64).reshape(-1, 3)
-    zero = np.zeros(3), np.zeros(3)
-    if len(t) < 4 or len(c) != len(t) or not (np.isfinite(t).all() and np.isfinite(c).all()):
-        return zero
-    scale = max(float(np.ptp(t)), 1e-9)  # well-conditioned columns
-    u = t / scale
-    A = np.stack([np.ones_like(u), u, u * u], axis=1)
-    coef, _, rank, _ = np.linalg.lstsq(A, c, rcond=None)
-    if rank < 3:
-        return zero
-    resid = c - A @ coef
-    cov = np.linalg.inv(A.T @ A)
-    sigma2 = np.sum(resid**2, axis=0) / (len(t) - 3)  # (3,) per world axis
-    c2 = coef[2] / scale**2
-    c2_se = np.sqrt(sigma2 * cov[2, 2]) / scale**2
-    R = np.asarray(R_now, np.float64)
-    q = R.T @ c2
-    q_se = np.abs(R.T) @ c2_se
-    keep = np.abs(q) > k * q_se
-    return np.where(keep, q, 0.0), np.where(keep, q_se, 0.0)
+    t = np.ascontiguousarray(t_s, np.float64).reshape(-1)
+    c = np.ascontiguousarray(centres, np.float64).reshape(-1, 3)
+    if len(t) < 4 or len(c) != len(t):
+        return np.zeros(3), np.zeros(3)
+    return _ego_acceleration(t, c, np.ascontiguousarray(R_now, np.float64), float(k))
+
+
+@njit(cache=True, error_model="numpy")
+def _ego_acceleration(t, c, R, k):
+    """:func:`ego_acceleration` compiled: the normal equations of the quadratic (a 3 × 3 system shared by
+    the three axes) in the scaled time u = t / span, which keeps them well conditioned."""
+    W = len(t)
+    q, se = np.zeros(3), np.zeros(3)
+    span = t.max() - t.min()
+    if not (span > 0) or not np.isfinite(c).all() or not np.isfinite(t).all():
+        return q, se
+    G = np.zeros((3, 3))
+    b = np.zeros((3, 3))  # Aᵀ c, one column per axis
+    for i in range(W):
+        u = t[i] / span
+        a = np.array([1.0, u, u * u])
+        for p in range(3):
+            for r in range(3):
+                G[p, r] += a[p] * a[r]
+                b[p, r] += a[p] * c[i, r]
+    if abs(np.linalg.det(G)) < 1e-12:  # fewer than three distinct times
+        return q, se
+    cov = np.linalg.inv(G)
+    coef = cov @ b  # (3 coefficients, 3 axes)
+    rss = np.zeros(3)
+    for i in range(W):
+        u = t[i] / span
+        for r in range(3):
+            e = c[i, r] - (coef[0, r] + coef[1, r] * u + coef[2, r] * u * u)
+            rss[r] += e * e
+    c2 = coef[2] / span**2
+    c2_se = np.sqrt(rss / (W - 3) * cov[2, 2]) / span**2
+    for r in range(3):  # into the current camera's axes: q = R_nᵀ c₂, its error through |R_nᵀ|
+        qr, sr = 0.0, 0.0
+        for p in range(3):
+            qr += R[p, r] * c2[p]
+            sr += abs(R[p, r]) * c2_se[p]
+        if abs(qr) > k * sr:
+            q[r], se[r] = qr, sr
+    return q, se
 
 
 def remove_acceleration(r: np.ndarray, t_s: np.ndarray, q: np.ndarray) -> np.ndarray:
