@@ -83,6 +83,11 @@ VARIANTS: dict[str, tuple[str, dict, str]] = {
         {"decision.depth_time_model": False},
         "`default` taking sensor depth of moving objects as of the frame time (no depth-time model)",
     ),
+    "default-memory": (
+        "default",
+        {"decision.memory.enabled": True},
+        "`default` keeping an alarmed obstacle for 0.12 s once it leaves the image (obstacle memory)",
+    ),
     "default-filter": (
         "default",
         {"decision.velocity_estimator": "filter"},

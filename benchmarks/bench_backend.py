@@ -3,13 +3,13 @@
 A synthetic stream (camera walking forward at 1 m/s with a gait-like yaw/pitch sway, static points in
 front, 1 % depth noise, 5 % of the tracks replaced every frame) feeds ``TrackManager.update`` with
 identity matches; every frame then runs ``window()``, ``solve_window``, the preset's pose refinement
-(``ttclab.reprojection``), its optical expansion and ``decide_frame`` exactly as the pipeline does, each
-timed as its own stage. Prints the median (and 90th percentile) ms per stage and in total, single thread,
-for each preset: the presets run in the same process on the same stream, interleaved frame by frame, so
-their ratio does not depend on the machine's speed of the day (nor on its drift during the run). Target
-(issue 9): `default` ≤ 3 ms per frame median at 500 tracks, window 5, one core (when the issue was filed
-the back-end took 2.3 ms). The SBA and `default`'s own stages run numba kernels, compiled on first use
-(cached); the first frames, which include that, are not measured.
+(``ttclab.reprojection``), its optical expansion, ``decide_frame`` and the obstacle memory exactly as the
+pipeline does, each timed as its own stage. Prints the median (and 90th percentile) ms per stage and in
+total, single thread, for each preset: the presets run in the same process on the same stream,
+interleaved frame by frame, so their ratio does not depend on the machine's speed of the day (nor on its
+drift during the run). Target (issue 9): `default` ≤ 3 ms per frame median at 500 tracks, window 5, one
+core (when the issue was filed the back-end took 2.3 ms). The SBA and `default`'s own stages run numba
+kernels, compiled on first use (cached); the first frames, which include that, are not measured.
 
     python benchmarks/bench_backend.py [--tracks 500] [--window 5] [--frames 80]
         [--presets default paper] [--out DIR]
@@ -71,12 +71,14 @@ class PresetBackend:
 
         from ttclab.config import PipelineConfig
         from ttclab.depth import relative_error
+        from ttclab.obstacle_memory import ObstacleMemory
         from ttclab.tracking import TrackManager
 
         self.preset = preset
         self.be = PipelineConfig.preset(preset).with_depth_error_model()
         self.depth_rel_error = relative_error(self.be.depth, self.be.depth_conf)  # as the pipeline: fused
         self.tm = TrackManager(dataclasses.replace(self.be.tracking, window=window, min_observations=None))
+        self.memory = ObstacleMemory(self.be.decision.memory) if self.be.decision.memory.enabled else None
         self.rows: list[tuple] = []
 
     def step(self, ts, uv, depth, matches, K, record: bool) -> None:
@@ -110,7 +112,10 @@ class PresetBackend:
             )
         t5 = time.perf_counter()
         no_ground = np.zeros(0, np.int64)
-        decide_frame(win, be.decision, res, no_ground, hybrid=be.hybrid_lifting, expansion=exp)
+        dec = decide_frame(win, be.decision, res, no_ground, hybrid=be.hybrid_lifting, expansion=exp)
+        if self.memory is not None and res is not None and res.ok:
+            self.memory.step(dec, res.R[-2].T @ res.R[-1], K, (640, 400), be.decision.geometry,
+                             be.decision.obstacles.alarm_probability)  # fmt: skip
         t6 = time.perf_counter()
         cpu = time.process_time() - c0
         if record:

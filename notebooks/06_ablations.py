@@ -54,6 +54,8 @@ movers: list = []  # drop a rigid mover that carries the SBA (accurate depth onl
 moving_ks: list = []  # moving bodies out of the depth grid: test threshold in σ, e.g. [None, 3.0] (None: off); empty: no sweep
 ego_acceleration_ks: list = []  # camera acceleration removed where > k σ, e.g. [None, 4.0] (None: the line); empty: no sweep
 depth_time_models: list = []  # sensor depth of moving objects moved to the frame times, e.g. [False, True]; empty: no sweep
+memories: list = []  # an alarmed obstacle kept for 0.12 s once it leaves the image, e.g. [False, True]; empty: no sweep
+mover_path_rms: list = []  # the mover test's path check (m RMS; None: off), e.g. [None, 0.05]; empty: no sweep
 frames: int = 0  # frames per scene; 0: all (the wall reaches TTC < 1 s only after ~4 s)
 jobs: int = 2  # parallel processes for scene synthesis and runs
 fig_dir: str = ""  # figure folder; empty: $TTCLAB_FIGURES_DIR, else the repository's figures/
@@ -101,6 +103,8 @@ if full:
     moving_ks = moving_ks or [None, 3.0]
     ego_acceleration_ks = ego_acceleration_ks or [None, 4.0]
     depth_time_models = depth_time_models or [False, True]
+    memories = memories or [False, True]
+    mover_path_rms = mover_path_rms or [None, 0.05]
     wide_primitives = wide_primitives or ["front-mean", "nearer-side"]
     frames = 0
     specs = experiments.scene_specs("eval", seeds=(1, 2))  # scene sets: ttclab.experiments
@@ -138,13 +142,15 @@ sweeps = [
     ("decision.ego_acceleration_k", ego_acceleration_ks),  # ... and the velocity of now while speeding up / braking
     ("decision.depth_time_model", depth_time_models),  # ... and of movers whose 10 Hz sensor depth is older
     ("decision.alarm_rule", alarm_rules),  # obstacles, not points
+    ("decision.memory.enabled", memories),  # ... that stay obstacles for a moment once they leave the view
     ("decision.dense_depth", dense_depth),  # static-world TTC of every depth-grid pixel
     ("depth_sample", depth_samples),  # real rotation: depth edges ...
     ("egomotion_check", egomotion_checks),  # ... and the ego-motion sanity check
     ("translation_refinement", translation_refinements),  # camera poses from bearings, not per-frame depth
     # ... centres only (the SBA's rotations), rotations too, and anchored on the current frame's points
     ("reprojection.rotation+reprojection.anchor", [POSE_REFINEMENTS[p] for p in pose_refinements]),
-    ("movers.enabled", movers),  # moving obstacles that carry most tracks: the SBA without them
+    ("movers.enabled", movers),  # moving obstacles that carry most tracks: the SBA without them ...
+    ("movers.max_rest_path_rms_m", mover_path_rms),  # ... unless the rest cannot fix the camera's path
     ("decision.obstacles.moving_k", moving_ks),  # ... and bodies whose own motion the depth grid hides
     ("decision.obstacles.wide_primitive", wide_primitives),  # the side of a wall approached head-on
 ]

@@ -75,3 +75,31 @@ def test_applies_only_with_accurate_depth_and_config_errors():
     assert not MoverConfig(enabled=False).applies(0.0)
     with pytest.raises(ValueError, match="max_rest_ratio"):
         MoverConfig(max_rest_ratio=1.5)
+
+
+def test_static_near_group_is_kept_when_the_rest_cannot_fix_the_path():
+    # a static trunk at 0.8–1 m carries 150 tracks; 14 far tracks (18 m, near the optical axis) carry a
+    # common depth error that alternates by ±0.1 m per frame (a depth frame's scale). Without the trunk
+    # the far tracks fit themselves exactly on a path that jumps by 0.2 m every 40 ms: no ego-motion
+    rng = np.random.default_rng(0)
+    trunk = np.stack(
+        [rng.uniform(-0.2, 0.2, 150), rng.uniform(-0.5, 0.5, 150), rng.uniform(0.8, 1.0, 150)], 1
+    )
+    far = np.stack([rng.uniform(-0.3, 0.3, 14), rng.uniform(-0.3, 0.3, 14), rng.uniform(17.5, 18.5, 14)], 1)
+    offset_m = np.array([0.0, 0.1, -0.1, 0.1, -0.1])
+    frames = []
+    for k, t in enumerate(T_S):
+        f = far - EGO * t
+        frames.append(np.concatenate([trunk - EGO * t, f * (1 + offset_m[k] / f[:, 2:3])]))
+    q = np.stack(frames, axis=1)
+    mask = np.ones(q.shape[:2], bool)
+    sba = SBAConfig(scale_prior_lambda=1.0)
+    base = solve_window(q, mask, sba)
+    assert base.ok and base.inliers.all()
+    assert np.abs(base.t - EGO * T_S[:, None]).max() < 0.01
+    ungated = reject_movers(q, mask, base, sba, MoverConfig(enabled=True, max_rest_path_rms_m=None))
+    assert ungated.inliers.sum() == 14, "without the path test the trunk is taken for a mover"
+    assert np.abs(np.diff(ungated.t[:, 2])).max() > 0.15  # ... and the path jumps
+    assert reject_movers(q, mask, base, sba, MoverConfig(enabled=True)) is base
+    with pytest.raises(ValueError, match="max_rest_path_rms_m"):
+        MoverConfig(max_rest_path_rms_m=0.0)

@@ -182,6 +182,10 @@ def test_obstacle_rule_ignores_isolated_fast_tracks_and_catches_a_group():
     dec = obstacle_rule(ttc_for_window(win, conf), win, conf)
     assert dec.alarm and dec.p_alarm > 0.9 and dec.min_ttc_s == pytest.approx(0.625, rel=0.05)
     assert dec.chosen_track_id >= 60  # a member of the group
+    # the front handed to the obstacle memory: that member's position now and its velocity (0, 0, −1.6)
+    pos, vel = dec.front
+    np.testing.assert_allclose(pos, g[dec.chosen_track_id - 60], atol=1e-9)
+    np.testing.assert_allclose(vel, [0.0, 0.0, -1.6], atol=1e-9)
 
 
 def test_moving_bodies_needs_both_cues_against_the_grid():

@@ -50,6 +50,7 @@ from ttclab.geometry import (
     motion_primitive,
     relative_trajectories,
 )
+from ttclab.obstacle_memory import ObstacleMemoryConfig
 from ttclab.obstacles import (
     ObstacleConfig,
     Obstacles,
@@ -117,6 +118,8 @@ class DecisionConfig:
             ``"window"`` — the least-squares line over the window; ``"filter"`` — the track's
             whole-life Kalman filter (:mod:`ttclab.track_filter`; the caller supplies its estimates).
         track_filter: noise model of the per-track filter.
+        memory: the last alarmed obstacle carried on for a few frames once it has left the image
+            (:mod:`ttclab.obstacle_memory`; obstacle rule only; the pipeline holds its state).
         dense_depth: with the obstacle rule, every pixel of a coarse grid of the depth map (not only the
             keypoints) is a static-world candidate: lifted with its depth, moving relative to the camera
             by the ego-motion the SBA estimated (r_z / closing speed). Obstacles without keypoints — dark,
@@ -153,6 +156,7 @@ class DecisionConfig:
     expansion: ExpansionConfig = field(default_factory=ExpansionConfig)
     velocity_estimator: str = "window"
     track_filter: TrackFilterConfig = field(default_factory=TrackFilterConfig)
+    memory: ObstacleMemoryConfig = field(default_factory=ObstacleMemoryConfig)
     dense_depth: bool = False
     dense_stride_frac: float = 0.025
     dense_max_rel_error: float = 0.3
@@ -214,6 +218,9 @@ class FrameDecision:
         velocity_se: (M, 3) standard errors of the velocities (NaN with fewer than 3 samples).
         p_alarm: with the obstacle rule, P(TTC < alarm TTC) of the most threatening obstacle.
         obstacles: with the obstacle rule, the frame's ``Obstacles``.
+        front: with the obstacle rule, (position (3,), relative velocity (3,)) of the most threatening
+            obstacle's front member (a track or a depth-grid point), current camera axes; else None.
+        remembered: the alarm comes from an obstacle that has left the image (``ttclab.obstacle_memory``).
     """
 
     ts_us: int
@@ -233,6 +240,8 @@ class FrameDecision:
     velocity_se: np.ndarray | None = None
     p_alarm: float = float("nan")
     obstacles: Obstacles | None = None
+    front: tuple[np.ndarray, np.ndarray] | None = None
+    remembered: bool = False
 
     @property
     def has_estimate(self) -> bool:
@@ -819,6 +828,7 @@ def obstacle_rule(
     chosen = int(obs.front_track[b])
     if chosen < M:  # the obstacle's front is a track (else a dense depth-map point: no track id)
         status[chosen] = Status.MIN_TTC
+    v_front = dec.velocity[chosen] if chosen < M else np.asarray(dense[1], np.float64)
     p = float(obs.p_alarm[b])
     return replace(
         dec,
@@ -830,6 +840,7 @@ def obstacle_rule(
         alarm=bool(p > oconf.alarm_probability),
         p_alarm=p,
         obstacles=obs,
+        front=(pos[chosen].copy(), v_front.copy()),
     )
 
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ttclab.obstacles import link_components
+from ttclab.reprojection import path_roughness
 from ttclab.sba import SBAConfig, SBAResult, _landmarks, _prepare, solve_window
 
 __all__ = ["MoverConfig", "mover_tracks", "reject_movers", "track_residuals"]
@@ -53,6 +54,11 @@ class MoverConfig:
         min_rest_residual: the rest's median residual (relative to depth, as the SBA's ``outlier_threshold``)
             must be at least this for the test to mean anything (noise-free data fits to round-off).
         rounds: at most this many groups are removed.
+        max_rest_path_rms_m: the poses without the group must keep the camera on a plausible path: its
+            centres within this RMS (m) of their straight line (``ttclab.reprojection.path_roughness``).
+            Over a 5-frame window a walking robot deviates millimetres from a line; a rest too weak to fix
+            the poses (a few far tracks once a near trunk, carrying most of the tracks, is taken out) fits
+            itself better on a path that jumps by decimetres to metres, and that is no ego-motion.
     """
 
     enabled: bool = False
@@ -65,6 +71,7 @@ class MoverConfig:
     min_rest_tracks: int = 12
     min_rest_residual: float = 1e-4
     rounds: int = 2
+    max_rest_path_rms_m: float | None = 0.05
 
     def __post_init__(self) -> None:
         if not (self.link_m > 0 and self.link_rel >= 0 and 0 <= self.min_weight_share <= 1):
@@ -73,6 +80,10 @@ class MoverConfig:
             raise ValueError(f"MoverConfig.max_rest_ratio must be in (0, 1), got {self.max_rest_ratio}")
         if self.candidates < 1 or self.rounds < 0 or self.min_rest_tracks < 1:
             raise ValueError("MoverConfig: candidates >= 1, rounds >= 0 and min_rest_tracks >= 1")
+        if self.max_rest_path_rms_m is not None and not self.max_rest_path_rms_m > 0:
+            raise ValueError(
+                f"MoverConfig.max_rest_path_rms_m must be > 0 or None, got {self.max_rest_path_rms_m}"
+            )
         if not self.max_depth_rel_error >= 0:
             raise ValueError(f"MoverConfig.max_depth_rel_error must be >= 0, got {self.max_depth_rel_error}")
 
@@ -96,6 +107,14 @@ def _residuals(qT: np.ndarray, wT: np.ndarray, result: SBAResult) -> np.ndarray:
     nobs = (wT > 0).sum(axis=0)
     with np.errstate(invalid="ignore"):
         return np.sqrt(np.sum(np.where(wT > 0, wT * res_sq, 0.0), axis=0) / np.maximum(nobs, 1))
+
+
+def _plausible_path(centres: np.ndarray, max_rms_m: float | None) -> bool:
+    """Whether a window's camera centres lie within ``max_rms_m`` RMS of their straight line (None: any)."""
+    if max_rms_m is None:
+        return True
+    rough = path_roughness(centres)
+    return bool(np.isfinite(rough) and rough <= max_rms_m**2)
 
 
 def mover_tracks(result: SBAResult) -> np.ndarray:
@@ -147,7 +166,7 @@ def reject_movers(
             if share[g] < conf.min_weight_share or too_few:
                 continue
             new = solve_window(points_cam, mask & rest[:, None], sba_conf)
-            if not new.ok:
+            if not new.ok or not _plausible_path(new.t, conf.max_rest_path_rms_m):
                 continue
             kept = rest & np.asarray(new.inliers, bool)
             if not kept.any():

@@ -13,6 +13,9 @@ There is one loop (:class:`_Runner.step`) and two ways to drive it:
   window, SBA, decision) for inspection and teaching (notebook 04).
 
 Configuration: :class:`ttclab.config.PipelineConfig`; sequences, sweeps, the demo: :mod:`ttclab.experiments`.
+
+Size: the one loop, the state it carries from frame to frame and that state's checkpoint stay together
+(a stage with state adds to all three).
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ from ttclab.features import Features, make_frontend, match_to_history
 from ttclab.features.matching import filter_matches_motion
 from ttclab.geometry import lift_pixels
 from ttclab.movers import mover_tracks, reject_movers
+from ttclab.obstacle_memory import ObstacleMemory
 from ttclab.obstacles import dense_candidates
 from ttclab.provenance import source_digest
 from ttclab.reprojection import refine_poses
@@ -86,6 +90,7 @@ class _State:
     history: list  # the front-end's Features of the last max(match_lags) frames, oldest first
     last_rgb_sha1: str | None = None  # digest of the last image (frozen-feed check)
     filters: TrackFilterBank | None = None  # per-track Kalman filters (decision.velocity_estimator "filter")
+    memory: ObstacleMemory | None = None  # the last alarmed obstacle (decision.memory)
 
 
 FROZEN_FRAME = "frozen-frame"
@@ -110,6 +115,7 @@ def _frozen_record(i: int, ts: int) -> dict:
         "chosen_track": -1, "n_keypoints": 0, "n_matches": 0, "n_tracks_ba": 0, "n_inliers": 0,
         "n_ground": 0, "n_ttc_valid": 0, "certified": 0, "lambda_min": nan, "duality_gap": nan,
         "sba_rank": 0, "reason": FROZEN_FRAME, "p_alarm": nan, "n_obstacles": 0, "sba_fallback": 0,
+        "remembered": 0,
     }  # fmt: skip
 
 
@@ -122,6 +128,8 @@ def _save_state(work: Path, state: _State, config_digest: str) -> None:
     if state.filters is not None:
         arrays.update({f"filters_{k}": v for k, v in state.filters.state_dict().items()})
         arrays["filters_focal_px"] = np.asarray(state.filters.focal_px)
+    if state.memory is not None:
+        arrays.update({f"memory_{k}": v for k, v in state.memory.state_dict().items()})
     meta = {
         "next_frame": int(state.next_frame),
         "config_digest": config_digest,
@@ -158,12 +166,20 @@ def _load_state(work: Path, conf: PipelineConfig, config_digest: str) -> _State 
         if "filters_ids" in arrays:
             filters = TrackFilterBank(conf.decision.track_filter, focal_px=float(arrays["filters_focal_px"]))
             filters.load_state_dict({k[8:]: v for k, v in arrays.items() if k.startswith("filters_")})
+        memory = _new_memory(conf)
+        if memory is not None:
+            memory.load_state_dict({k[7:]: v for k, v in arrays.items() if k.startswith("memory_")})
     except (KeyError, TypeError, ValueError) as e:
         raise ValueError(
             f"{where}: corrupt checkpoint ({type(e).__name__}: {e}); rerun with --overwrite or use another "
             "--out folder"
         ) from e
-    return _State(int(meta["next_frame"]), tracker, history, meta.get("last_rgb_sha1"), filters)
+    return _State(int(meta["next_frame"]), tracker, history, meta.get("last_rgb_sha1"), filters, memory)
+
+
+def _new_memory(conf: PipelineConfig) -> ObstacleMemory | None:
+    d = conf.decision
+    return ObstacleMemory(d.memory) if d.memory.enabled and d.alarm_rule == "obstacle" else None
 
 
 class _Runner:
@@ -192,7 +208,7 @@ class _Runner:
         filters = None
         if self.conf.decision.velocity_estimator == "filter":
             filters = TrackFilterBank(self.conf.decision.track_filter, focal_px=float(self.K[0, 0]))
-        return _State(0, TrackManager(self.conf.tracking), [], filters=filters)
+        return _State(0, TrackManager(self.conf.tracking), [], filters=filters, memory=_new_memory(self.conf))
 
     def step(self, state: _State, i: int, keep: bool = False) -> tuple[dict, pd.DataFrame, dict | None]:
         """Process frame ``i``: the frame record, its keypoint rows and (``keep``) every intermediate."""
@@ -306,6 +322,10 @@ class _Runner:
             )  # fmt: skip
             if not ok:  # the poses the decision rests on disagree with the image motion
                 dec = no_estimate(win, EGOMOTION_CHECK, dec.status, sba_res)
+        if state.memory is not None:  # an alarmed obstacle that has just left the image
+            R_rel = sba_res.R[-2].T @ sba_res.R[-1] if checkable and len(sba_res.R) >= 2 else None
+            dec = state.memory.step(dec, R_rel, self.K, self.image_size, conf.decision.geometry,
+                                    conf.decision.obstacles.alarm_probability)  # fmt: skip
         ms["ttc"] = (time.perf_counter() - t) * 1e3
 
         state.history.append(feats)
@@ -382,6 +402,7 @@ def _records(i, ts, feats, d_kp, tf, win, dec, sba_res, ground_ids, matches, con
         "reason": str(dec.reason or ""),
         "p_alarm": float(dec.p_alarm),
         "n_obstacles": int(dec.obstacles.n_obstacles) if dec.obstacles is not None else 0,
+        "remembered": int(dec.remembered),
     }
     # per-keypoint: the tracker's status, overridden by the decision's for tracks that reached it
     tids = np.asarray(tf.track_ids, np.int64)

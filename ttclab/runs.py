@@ -66,6 +66,7 @@ FRAME_COLUMNS = [
     "reason",
     "p_alarm",
     "n_obstacles",
+    "remembered",
 ]
 KEYPOINT_COLUMNS = ["frame", "ts_us", "track_id", "u", "v", "depth_m", "status", "ttc_s"]
 
@@ -203,7 +204,6 @@ def load_keypoints(run_dir: str | Path, frame: int | None = None) -> pd.DataFram
     return pd.read_parquet(path, filters=filters)
 
 
-
 def load_predictions(run_dir: str | Path) -> pd.DataFrame:
     """Read ``run_dir/frames.csv`` (the pipeline's per-frame records).
 
@@ -252,7 +252,6 @@ def read_run_meta(run_dir: str | Path) -> dict:
     if not isinstance(meta, dict):
         raise ValueError(f"{path}: not a valid run.json (expected a JSON object)")
     return meta
-
 
 
 # --------------------------------------------------------------------------------------------------------

@@ -53,6 +53,9 @@ decision:
                                    # is removed before the line fit: velocities of now, not of the window's middle
   depth_time_model: true           # a 10 Hz depth frame moved to the RGB time shows what moves on its own where it was
                                    # then: such samples are moved to the frame times (ttclab.depth_sync)
+  memory:                          # an alarmed obstacle that leaves the image (passed at close range) keeps the alarm
+    enabled: false                 # for up to 0.12 s (ttclab.obstacle_memory): off, it trades precision for recall
+    max_age_s: 0.12                # 1:1 (eval-quick seeds 2 3, sensor: P 0.95 -> 0.88, R 0.86 -> 0.90; "default-memory")
   obstacles:
     alarm_probability: 0.5         # alarm when P(TTC < 1 s) of the most threatening obstacle exceeds this;
                                    # the highest F1 on the tuning scenes at >= 0.5 (benchmarks/bench_alarm_probability.py)
