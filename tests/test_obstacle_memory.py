@@ -82,6 +82,11 @@ def test_forgotten_when_back_in_view_behind_without_rotation_or_estimate():
         _remember_trunk(mem)
         out = mem.step(dec, R_rel, K, SIZE, GEO, 0.5)
         assert out is dec and not mem.active, name
+    # an obstacle alarmed by its expansion while its front point itself was not closing: nothing to move on
+    mem = ObstacleMemory(ObstacleMemoryConfig(enabled=True))
+    front = (np.array([-0.5, 0.0, 0.6]), np.array([0.0, 0.0, 0.1]))
+    mem.step(_decision(0, True, front, ttc_s=0.6), I3, K, SIZE, GEO, 0.5)
+    assert not mem.step(_decision(40_000, False), I3, K, SIZE, GEO, 0.5).alarm and not mem.active
     # passed: 0.7 s later the point is behind the camera (z < 0)
     mem = ObstacleMemory(ObstacleMemoryConfig(enabled=True, max_age_s=1.0))
     _remember_trunk(mem)

@@ -125,7 +125,8 @@ class ObstacleMemory:
             and np.linalg.norm(cpa) <= geometry.cpa_max_m
             and np.isfinite(point_ttc)
             and point_ttc > 0
-            and self.point_ttc_seen_s > 0
+            and np.isfinite(self.point_ttc_seen_s)
+            and self.point_ttc_seen_s > 0  # (a front point that was not closing itself: nothing to scale)
         )
         if not alive:
             self.clear()
