@@ -29,7 +29,13 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.special import ndtr
 
-from ttclab.geometry import GeometryConfig, closest_point_of_approach, motion_primitive, time_to_collision
+from ttclab.geometry import (
+    GeometryConfig,
+    closest_point_of_approach,
+    motion_primitive,
+    project_points,
+    time_to_collision,
+)
 
 __all__ = ["ObstacleMemory", "ObstacleMemoryConfig"]
 
@@ -116,8 +122,7 @@ class ObstacleMemory:
         cpa = closest_point_of_approach(r[None], v[None])[0][0]
         point_ttc = float(time_to_collision(r[None], v[None])[0])
         W, H = image_size
-        u = K[0, 0] * r[0] / r[2] + K[0, 2] if r[2] > 0 else np.nan
-        w = K[1, 1] * r[1] / r[2] + K[1, 2] if r[2] > 0 else np.nan
+        u, w = project_points(r[None], K)[0][0]  # pinhole: a distortion model folds far-off points back in
         out_of_view = bool(r[2] > 0 and not (0 <= u < W and 0 <= w < H))
         alive = (
             out_of_view
